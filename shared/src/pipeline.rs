@@ -1,0 +1,311 @@
+//! The whole chain, in batch form ([`Preprocessor`], [`preprocess_window`]) and in
+//! streaming form ([`Stream`]). Both call the same resampling kernel, the same
+//! biquads and the same window conditioning in the same order, so a window from the
+//! stream equals the batch window at the same offset bit for bit.
+
+use crate::biquad::Cascade;
+use crate::checks::RawStats;
+use crate::config::SignalConfig;
+use crate::error::PreprocessError;
+use crate::resample::{MAX_OUTPUTS_PER_INPUT, Resampler, StreamingResampler};
+use crate::window::{apply_affine, remove_baseline};
+
+/// What a finished window covers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowReport {
+    /// Window number in a stream (0 for the batch form).
+    pub index: u64,
+    /// Model-rate index of the window's first sample.
+    pub offset: u64,
+    /// First raw sample inside the window.
+    pub raw_start: u64,
+    /// Raw samples inside the window.
+    pub raw_len: u64,
+    /// Peak-to-peak of those raw samples, in signal units.
+    pub raw_peak_to_peak: f32,
+}
+
+/// Batch preprocessing for one channel at one raw rate (reuse it across records).
+#[derive(Clone)]
+pub struct Preprocessor {
+    resampler: Resampler,
+    cfg: SignalConfig,
+}
+
+impl Preprocessor {
+    /// Validates `cfg` and builds the resampler for `rate_hz`.
+    pub fn new(rate_hz: u32, cfg: &SignalConfig) -> Result<Self, PreprocessError> {
+        cfg.validate()?;
+        Ok(Self {
+            resampler: Resampler::new(rate_hz)?,
+            cfg: *cfg,
+        })
+    }
+
+    /// The resampler in use.
+    pub fn resampler(&self) -> &Resampler {
+        &self.resampler
+    }
+
+    /// Largest window offset (model-rate samples) a record of `n_raw` samples allows
+    /// for windows of `window_len`, or `None` if it is too short for one.
+    pub fn max_offset(&self, n_raw: u64, window_len: usize) -> Option<u64> {
+        self.resampler
+            .output_len(n_raw)
+            .checked_sub(window_len as u64)
+    }
+
+    /// Fills `out` with the window of `out.len()` model-rate samples starting at
+    /// model-rate index `offset`.
+    pub fn window(
+        &self,
+        raw: &[f32],
+        offset: u64,
+        out: &mut [f32],
+    ) -> Result<WindowReport, PreprocessError> {
+        let n = out.len() as u64;
+        if n == 0 {
+            return Err(PreprocessError::InvalidConfig {
+                field: "window length",
+                limit: "at least 1 sample",
+            });
+        }
+        if let Some(index) = raw.iter().position(|x| !x.is_finite()) {
+            return Err(PreprocessError::NonFinite {
+                index: index as u64,
+            });
+        }
+        let r = &self.resampler;
+        let got = raw.len() as u64;
+        let needed = r.raw_needed(n);
+        if got < needed {
+            return Err(PreprocessError::TooShort { needed, got });
+        }
+        if got < r.raw_needed(offset.saturating_add(n)) {
+            return Err(PreprocessError::OffsetOutOfRange {
+                offset,
+                max_offset: self.max_offset(got, out.len()).unwrap_or(0),
+            });
+        }
+        let raw_start = r.first_raw_at(offset);
+        let raw_end = r.first_raw_at(offset + n);
+        let mut stats = RawStats::new();
+        for &x in raw.get(raw_start as usize..raw_end as usize).unwrap_or(&[]) {
+            stats.push(x);
+        }
+        stats.verdict(&self.cfg.checks, r.rate_hz())?;
+
+        let mut cascade = Cascade::new(&self.cfg.band);
+        for k in 0..offset + n {
+            // In range: `got >= raw_needed(offset + n)` was checked above.
+            let y = r.output_at(raw, k).unwrap_or(0.0);
+            let f = cascade.step(y);
+            if k >= offset {
+                out[(k - offset) as usize] = f;
+            }
+        }
+        finish_window(out, &self.cfg);
+        Ok(WindowReport {
+            index: 0,
+            offset,
+            raw_start,
+            raw_len: raw_end - raw_start,
+            raw_peak_to_peak: stats.peak_to_peak(),
+        })
+    }
+}
+
+/// One-shot batch form: the window of `out.len()` samples at `offset` (model-rate
+/// samples) of the raw record `raw` sampled at `rate_hz`.
+pub fn preprocess_window(
+    raw: &[f32],
+    rate_hz: u32,
+    cfg: &SignalConfig,
+    offset: u64,
+    out: &mut [f32],
+) -> Result<WindowReport, PreprocessError> {
+    Preprocessor::new(rate_hz, cfg)?.window(raw, offset, out)
+}
+
+/// Baseline removal then affine scaling, shared by both forms.
+fn finish_window(w: &mut [f32], cfg: &SignalConfig) {
+    remove_baseline(w, cfg.baseline);
+    apply_affine(w, cfg.affine);
+}
+
+/// Streaming form: push raw samples as they arrive; consecutive windows of `N`
+/// model-rate samples come out at offsets `offset`, `offset + N`, `offset + 2N`, …
+/// Fixed-size state (about 12 KB for `N = 1024`), no allocation.
+///
+/// A window that fails the flat-line or clipping check is reported as an error and
+/// skipped; the stream goes on with the next one. A non-finite sample is refused and
+/// poisons the stream until [`Stream::reset`], because a dropped sample would shift
+/// every later window.
+pub struct Stream<const N: usize> {
+    cfg: SignalConfig,
+    resampler: StreamingResampler,
+    cascade: Cascade,
+    offset: u64,
+    window: [f32; N],
+    fill: usize,
+    ready: bool,
+    window_ok: bool,
+    // Outputs that arrived in the same push after a window finished (upsampling).
+    pending: [f32; MAX_OUTPUTS_PER_INPUT],
+    pending_len: usize,
+    produced: u64,
+    windows: u64,
+    // Raw statistics of the window being filled and of the next one (their raw spans
+    // overlap in time because of the resampler's look-ahead).
+    stats: [RawStats; 2],
+    span: Option<u64>,
+    failed: Option<PreprocessError>,
+}
+
+impl<const N: usize> Stream<N> {
+    /// A stream for one channel at `rate_hz`, first window at model-rate `offset`.
+    pub fn new(rate_hz: u32, cfg: &SignalConfig, offset: u64) -> Result<Self, PreprocessError> {
+        cfg.validate()?;
+        let resampler = Resampler::new(rate_hz)?;
+        let (up, down) = resampler.ratio();
+        // A window's raw span must outlast the look-ahead, or three spans would be
+        // open at once.
+        if (N as u64 * u64::from(down)) / u64::from(up) <= resampler.half_taps() as u64 + 2 {
+            return Err(PreprocessError::InvalidConfig {
+                field: "stream window length",
+                limit: "longer than the resampler's look-ahead",
+            });
+        }
+        Ok(Self {
+            cfg: *cfg,
+            resampler: StreamingResampler::from_resampler(resampler),
+            cascade: Cascade::new(&cfg.band),
+            offset,
+            window: [0.0; N],
+            fill: 0,
+            ready: false,
+            window_ok: false,
+            pending: [0.0; MAX_OUTPUTS_PER_INPUT],
+            pending_len: 0,
+            produced: 0,
+            windows: 0,
+            stats: [RawStats::new(); 2],
+            span: None,
+            failed: None,
+        })
+    }
+
+    /// Starts over, as if just constructed.
+    pub fn reset(&mut self) {
+        self.resampler.reset();
+        self.cascade.reset();
+        self.fill = 0;
+        self.ready = false;
+        self.window_ok = false;
+        self.pending_len = 0;
+        self.produced = 0;
+        self.windows = 0;
+        self.stats = [RawStats::new(); 2];
+        self.span = None;
+        self.failed = None;
+    }
+
+    /// Raw samples accepted so far.
+    pub fn received(&self) -> u64 {
+        self.resampler.received()
+    }
+
+    /// The last finished window, valid until the next [`Stream::push`] (`None` if the
+    /// last push finished no window or finished one that failed its checks).
+    pub fn window(&self) -> Option<&[f32; N]> {
+        (self.ready && self.window_ok).then_some(&self.window)
+    }
+
+    fn boundary(&self, w: u64) -> u64 {
+        self.resampler
+            .resampler()
+            .first_raw_at(self.offset + w * N as u64)
+    }
+
+    /// Pushes one raw sample. Returns `Ok(Some(report))` when it completes a window
+    /// (read it with [`Stream::window`]), `Err` when it completes a window that fails
+    /// its checks or when the sample is not finite.
+    pub fn push(&mut self, x: f32) -> Result<Option<WindowReport>, PreprocessError> {
+        if let Some(e) = self.failed {
+            return Err(e);
+        }
+        let i = self.resampler.received();
+        if !x.is_finite() {
+            let e = PreprocessError::NonFinite { index: i };
+            self.failed = Some(e);
+            return Err(e);
+        }
+        if self.ready {
+            // The caller has had the finished window; start the next one.
+            self.ready = false;
+            self.fill = 0;
+            for p in 0..self.pending_len {
+                self.window[p] = self.pending[p];
+            }
+            self.fill = self.pending_len;
+            self.pending_len = 0;
+        }
+        // Which window's raw span this sample belongs to.
+        let next = self.span.map_or(0, |w| w + 1);
+        if i >= self.boundary(next) {
+            self.span = Some(next);
+            self.stats[(next % 2) as usize] = RawStats::new();
+        }
+        if let Some(w) = self.span {
+            self.stats[(w % 2) as usize].push(x);
+        }
+
+        let produced = self.resampler.push(x);
+        let mut result = Ok(None);
+        for &y in produced.as_slice() {
+            let k = self.produced;
+            self.produced += 1;
+            let f = self.cascade.step(y);
+            if k < self.offset {
+                continue;
+            }
+            if self.ready {
+                // A window finished earlier in this push: hold the rest for the next.
+                self.pending[self.pending_len] = f;
+                self.pending_len += 1;
+                continue;
+            }
+            self.window[self.fill] = f;
+            self.fill += 1;
+            if self.fill == N {
+                result = self.complete();
+            }
+        }
+        result
+    }
+
+    /// Checks and conditions the window just filled.
+    fn complete(&mut self) -> Result<Option<WindowReport>, PreprocessError> {
+        let w = self.windows;
+        self.windows += 1;
+        let stats = self.stats[(w % 2) as usize];
+        let raw_start = self.boundary(w);
+        let raw_end = self.boundary(w + 1);
+        // Either way the buffer is handed over; the next push starts a new window.
+        self.ready = true;
+        let verdict = stats.verdict(&self.cfg.checks, self.resampler.resampler().rate_hz());
+        if let Err(e) = verdict {
+            self.window_ok = false;
+            return Err(e);
+        }
+        self.window_ok = true;
+        finish_window(&mut self.window, &self.cfg);
+        Ok(Some(WindowReport {
+            index: w,
+            offset: self.offset + w * N as u64,
+            raw_start,
+            raw_len: raw_end - raw_start,
+            raw_peak_to_peak: stats.peak_to_peak(),
+        }))
+    }
+}

@@ -1,0 +1,361 @@
+//! Anti-aliased rational resampling from any integer rate in 25–2000 Hz to 125 Hz.
+//!
+//! Output sample `n` sits at raw position `n·M/L` (raw samples), where
+//! `L/M = 125/rate` in lowest terms. Its value is a linear-phase FIR interpolation of
+//! the raw samples around that position with a Kaiser-windowed sinc (the bandlimited
+//! interpolation of J. O. Smith, as in libsamplerate): the continuous kernel is
+//! tabulated once per rate ([`TABLE_INTERVALS`] intervals over its half-length) and
+//! read with linear interpolation, so every one of the `L` polyphase branches is
+//! available without storing `L` filters (`L` is 125 for rates such as 256 Hz).
+//! Each output is divided by the sum of its taps and formed relative to its centre
+//! sample, so a constant signal comes out exactly constant (the absolute pressure level of the APW matters).
+//!
+//! Design (Kaiser's formulas, stopband [`STOPBAND_DB`] dB):
+//! - rate > 125 Hz (decimation): passband 0–40 Hz, stopband from 62.5 Hz (the model
+//!   Nyquist), cutoff 51.25 Hz; the kernel spans 0.207 s whatever the rate.
+//! - rate < 125 Hz (interpolation): cutoff at the raw Nyquist, transition band
+//!   0.4–0.6 × rate (40–60 Hz at 100 Hz; 10–15 Hz at 25 Hz); ~23 taps.
+//! - rate = 125 Hz: identity.
+//!
+//! Measured by the tests in `shared/tests/resampler.rs` (numbers in the README):
+//! passband 0–40 Hz within 0.1 dB, tones above 62.5 Hz attenuated by ≥ 60 dB.
+//!
+//! Samples before the first one are taken equal to it (edge hold), so the batch and
+//! streaming forms agree from the very first output.
+
+use crate::error::PreprocessError;
+use crate::{MAX_RATE_HZ, MIN_RATE_HZ, MODEL_RATE_HZ};
+
+/// Stopband attenuation the kernel is designed for, dB (the check is ≥ 60 dB; the
+/// margin covers the table interpolation and f32 rounding).
+pub const STOPBAND_DB: f32 = 75.0;
+/// Intervals of the tabulated half kernel.
+pub const TABLE_INTERVALS: usize = 1024;
+/// Largest number of taps on either side of an output (reached at 2000 Hz).
+pub const MAX_HALF_TAPS: usize = 208;
+/// Capacity of the streaming history ring (power of two ≥ 2·MAX_HALF_TAPS + 1).
+pub const HISTORY: usize = 512;
+/// Most outputs one raw sample can complete (125/25).
+pub const MAX_OUTPUTS_PER_INPUT: usize = 5;
+
+const PASS_EDGE_HZ: f32 = 40.0;
+const STOP_EDGE_HZ: f32 = MODEL_RATE_HZ as f32 / 2.0;
+
+/// A resampler for one raw rate: the ratio and the tabulated kernel (≈ 4 KB).
+#[derive(Clone)]
+pub struct Resampler {
+    rate_hz: u32,
+    up: u32,
+    down: u32,
+    half_taps: u32,
+    inv_table_step: f32,
+    table: [f32; TABLE_INTERVALS + 2],
+}
+
+const fn gcd(mut a: u32, mut b: u32) -> u32 {
+    while b != 0 {
+        let t = a % b;
+        a = b;
+        b = t;
+    }
+    a
+}
+
+/// Modified Bessel function of the first kind, order 0 (power series).
+fn bessel_i0(x: f32) -> f32 {
+    let q = x * 0.5;
+    let mut term = 1.0f32;
+    let mut sum = 1.0f32;
+    let mut k = 1.0f32;
+    while k < 60.0 {
+        let r = q / k;
+        term *= r * r;
+        sum += term;
+        if term < sum * 1e-9 {
+            break;
+        }
+        k += 1.0;
+    }
+    sum
+}
+
+impl Resampler {
+    /// Builds the resampler for `rate_hz` (integer, 25..=2000 Hz).
+    pub fn new(rate_hz: u32) -> Result<Self, PreprocessError> {
+        if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+            return Err(PreprocessError::UnsupportedRate {
+                rate_hz,
+                min_hz: MIN_RATE_HZ,
+                max_hz: MAX_RATE_HZ,
+            });
+        }
+        let g = gcd(MODEL_RATE_HZ, rate_hz);
+        let up = MODEL_RATE_HZ / g;
+        let down = rate_hz / g;
+        let mut table = [0.0f32; TABLE_INTERVALS + 2];
+        if rate_hz == MODEL_RATE_HZ {
+            table[0] = 1.0;
+            return Ok(Self {
+                rate_hz,
+                up,
+                down,
+                half_taps: 0,
+                inv_table_step: 1.0,
+                table,
+            });
+        }
+        let fs = rate_hz as f32;
+        let (cutoff_hz, transition_hz) = if rate_hz < MODEL_RATE_HZ {
+            (0.5 * fs, 0.2 * fs)
+        } else {
+            (
+                0.5 * (PASS_EDGE_HZ + STOP_EDGE_HZ),
+                STOP_EDGE_HZ - PASS_EDGE_HZ,
+            )
+        };
+        let two_pi = 2.0 * core::f32::consts::PI;
+        // Kaiser: duration (s) = (A − 8) / (2.285 · 2π · Δf); β = 0.1102 (A − 8.7).
+        let duration_s = (STOPBAND_DB - 8.0) / (2.285 * two_pi * transition_hz);
+        let beta = 0.1102 * (STOPBAND_DB - 8.7);
+        let half_width = 0.5 * duration_s * fs; // raw samples
+        let half_taps = libm::floorf(half_width) as u32 + 1;
+        let norm_cutoff = 2.0 * cutoff_hz / fs; // cycles per raw sample × 2
+        let i0_beta = bessel_i0(beta);
+        let step = half_width / TABLE_INTERVALS as f32;
+        for (j, slot) in table.iter_mut().take(TABLE_INTERVALS + 1).enumerate() {
+            let d = j as f32 * step;
+            let x = core::f32::consts::PI * norm_cutoff * d;
+            let sinc = if j == 0 { 1.0 } else { libm::sinf(x) / x };
+            let r = d / half_width;
+            let arg = if r < 1.0 { 1.0 - r * r } else { 0.0 };
+            let window = bessel_i0(beta * libm::sqrtf(arg)) / i0_beta;
+            *slot = sinc * window;
+        }
+        // The last slot stays 0 so interpolation just below the edge is safe.
+        Ok(Self {
+            rate_hz,
+            up,
+            down,
+            half_taps,
+            inv_table_step: TABLE_INTERVALS as f32 / half_width,
+            table,
+        })
+    }
+
+    /// The raw rate, Hz.
+    pub const fn rate_hz(&self) -> u32 {
+        self.rate_hz
+    }
+
+    /// `(L, M)`: output position `n` sits at raw position `n·M/L`.
+    pub const fn ratio(&self) -> (u32, u32) {
+        (self.up, self.down)
+    }
+
+    /// Taps on either side of an output position.
+    pub const fn half_taps(&self) -> usize {
+        self.half_taps as usize
+    }
+
+    /// Raw samples each output looks at (`2·half_taps + 1`).
+    pub const fn taps(&self) -> usize {
+        2 * self.half_taps as usize + 1
+    }
+
+    /// Index of the raw sample at or just before output `n`, and the fractional
+    /// position past it.
+    fn position(&self, n: u64) -> (u64, f32) {
+        let num = n * u64::from(self.down);
+        let up = u64::from(self.up);
+        let phase = (num % up) as f32 / self.up as f32;
+        (num / up, phase)
+    }
+
+    /// Raw samples needed before outputs `0..n_out` can all be computed.
+    pub fn raw_needed(&self, n_out: u64) -> u64 {
+        if n_out == 0 {
+            return 0;
+        }
+        self.position(n_out - 1).0 + u64::from(self.half_taps) + 1
+    }
+
+    /// Outputs computable from `n_raw` raw samples.
+    pub fn output_len(&self, n_raw: u64) -> u64 {
+        let h = u64::from(self.half_taps);
+        if n_raw <= h {
+            return 0;
+        }
+        ((n_raw - h) * u64::from(self.up)).div_ceil(u64::from(self.down))
+    }
+
+    /// First raw index at or after output position `n` (`ceil(n·M/L)`): the raw span
+    /// of outputs `a..b` is `first_raw_at(a)..first_raw_at(b)`.
+    pub fn first_raw_at(&self, n: u64) -> u64 {
+        (n * u64::from(self.down)).div_ceil(u64::from(self.up))
+    }
+
+    #[inline]
+    fn coefficient(&self, distance: f32) -> f32 {
+        let u = libm::fabsf(distance) * self.inv_table_step;
+        if u >= TABLE_INTERVALS as f32 {
+            return 0.0;
+        }
+        let i = u as usize;
+        let frac = u - i as f32;
+        match (self.table.get(i), self.table.get(i + 1)) {
+            (Some(&a), Some(&b)) => a + frac * (b - a),
+            _ => 0.0,
+        }
+    }
+
+    /// One output from the `taps()` raw samples centred on its position (`history`
+    /// ends `half_taps` samples after the raw sample at or before the position).
+    /// The one kernel both forms call, so they agree bit for bit.
+    #[inline]
+    fn interpolate(&self, history: &[f32], phase: f32) -> f32 {
+        // Relative to the centre sample: a constant stays exactly constant, and a
+        // large level (APW ~100 mmHg) costs no precision in the pulsatile part.
+        let centre = history.get(self.half_taps as usize).copied().unwrap_or(0.0);
+        let mut acc = 0.0f32;
+        let mut weight = 0.0f32;
+        let h = self.half_taps as i32;
+        for (t, &x) in history.iter().enumerate() {
+            let c = self.coefficient((t as i32 - h) as f32 - phase);
+            acc += c * (x - centre);
+            weight += c;
+        }
+        centre + acc / weight
+    }
+
+    /// Output `n` of the batch form. `raw` must hold at least `raw_needed(n + 1)`
+    /// samples (else `None`).
+    pub fn output_at(&self, raw: &[f32], n: u64) -> Option<f32> {
+        let (i, phase) = self.position(n);
+        let h = u64::from(self.half_taps);
+        let end = i + h + 1;
+        if end > raw.len() as u64 {
+            return None;
+        }
+        if i >= h {
+            let start = (i - h) as usize;
+            raw.get(start..end as usize)
+                .map(|w| self.interpolate(w, phase))
+        } else {
+            // Edge hold before the first sample.
+            let mut buf = [0.0f32; 2 * MAX_HALF_TAPS + 1];
+            let first = *raw.first()?;
+            let taps = self.taps();
+            for (t, slot) in buf.iter_mut().take(taps).enumerate() {
+                let idx = i as i64 - h as i64 + t as i64;
+                *slot = if idx < 0 {
+                    first
+                } else {
+                    *raw.get(idx as usize)?
+                };
+            }
+            Some(self.interpolate(&buf[..taps], phase))
+        }
+    }
+
+    /// Batch form: resamples `raw` into `out`, returning how many outputs were
+    /// written (`min(out.len(), output_len(raw.len()))`).
+    pub fn resample(&self, raw: &[f32], out: &mut [f32]) -> usize {
+        let n = (self.output_len(raw.len() as u64) as usize).min(out.len());
+        for (k, slot) in out.iter_mut().take(n).enumerate() {
+            *slot = self.output_at(raw, k as u64).unwrap_or(0.0);
+        }
+        n
+    }
+}
+
+/// Outputs completed by one pushed raw sample (at most [`MAX_OUTPUTS_PER_INPUT`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Produced {
+    values: [f32; MAX_OUTPUTS_PER_INPUT],
+    len: usize,
+}
+
+impl Produced {
+    /// The outputs, oldest first.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.values[..self.len]
+    }
+}
+
+/// Streaming form: push raw samples, get model-rate samples; fixed-size state.
+#[derive(Clone)]
+pub struct StreamingResampler {
+    resampler: Resampler,
+    // Written twice (at `pos` and `pos + HISTORY`) so the newest taps are one slice.
+    ring: [f32; 2 * HISTORY],
+    pos: usize,
+    received: u64,
+    emitted: u64,
+}
+
+impl StreamingResampler {
+    /// A streaming resampler for `rate_hz`.
+    pub fn new(rate_hz: u32) -> Result<Self, PreprocessError> {
+        Ok(Self::from_resampler(Resampler::new(rate_hz)?))
+    }
+
+    /// Wraps an existing resampler.
+    pub fn from_resampler(resampler: Resampler) -> Self {
+        Self {
+            resampler,
+            ring: [0.0; 2 * HISTORY],
+            pos: 0,
+            received: 0,
+            emitted: 0,
+        }
+    }
+
+    /// The underlying resampler.
+    pub fn resampler(&self) -> &Resampler {
+        &self.resampler
+    }
+
+    /// Raw samples pushed so far.
+    pub const fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Model-rate samples produced so far.
+    pub const fn emitted(&self) -> u64 {
+        self.emitted
+    }
+
+    /// Forgets all history.
+    pub fn reset(&mut self) {
+        self.pos = 0;
+        self.received = 0;
+        self.emitted = 0;
+    }
+
+    /// Pushes one raw sample; returns the outputs it completes.
+    pub fn push(&mut self, x: f32) -> Produced {
+        if self.received == 0 {
+            self.ring = [x; 2 * HISTORY]; // edge hold
+        }
+        self.ring[self.pos] = x;
+        self.ring[self.pos + HISTORY] = x;
+        self.pos = (self.pos + 1) % HISTORY;
+        let newest = self.received;
+        self.received += 1;
+        let mut out = Produced::default();
+        let h = u64::from(self.resampler.half_taps);
+        let taps = self.resampler.taps();
+        while out.len < MAX_OUTPUTS_PER_INPUT {
+            let (i, phase) = self.resampler.position(self.emitted);
+            if i + h > newest {
+                break;
+            }
+            let end = self.pos + HISTORY;
+            let v = self.resampler.interpolate(&self.ring[end - taps..end], phase);
+            out.values[out.len] = v;
+            out.len += 1;
+            self.emitted += 1;
+        }
+        out
+    }
+}

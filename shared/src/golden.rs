@@ -321,3 +321,83 @@ pub fn run_case(h: &CaseHeader, raw: &[f32], stream: &mut Option<Stream<WINDOW_L
         stream: run_stream(h, raw, stream),
     }
 }
+
+/// Where a golden file's bytes come from (memory on the host, semihosting on a board).
+pub trait ByteSource {
+    /// Fills `buf` completely or fails.
+    fn read_exact(&mut self, buf: &mut [u8]) -> Result<(), PreprocessError>;
+}
+
+impl ByteSource for &[u8] {
+    fn read_exact(&mut self, buf: &mut [u8]) -> Result<(), PreprocessError> {
+        if self.len() < buf.len() {
+            return Err(PreprocessError::MalformedGolden {
+                what: "file ends inside a record",
+                at: 0,
+            });
+        }
+        let (head, tail) = self.split_at(buf.len());
+        buf.copy_from_slice(head);
+        *self = tail;
+        Ok(())
+    }
+}
+
+/// Totals of a golden-file run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Summary {
+    /// Cases run.
+    pub cases: u32,
+    /// Cases that passed.
+    pub passed: u32,
+}
+
+/// Runs every case of a golden file, calling `report` after each.
+///
+/// `raw` holds one case's samples (its length bounds `n_raw`), `bytes` is scratch for
+/// reading them (`4 × raw.len()` bytes is enough; smaller works in chunks).
+pub fn run_file<S: ByteSource>(
+    src: &mut S,
+    raw: &mut [f32],
+    bytes: &mut [u8],
+    stream: &mut Option<Stream<WINDOW_LEN>>,
+    mut report: impl FnMut(&CaseHeader, &CaseResult, &Outcome),
+) -> Result<Summary, PreprocessError> {
+    let mut fh = [0u8; FILE_HEADER_LEN];
+    src.read_exact(&mut fh)?;
+    let cases = parse_file_header(&fh)?;
+    let mut summary = Summary::default();
+    let chunk = (bytes.len() / 4) * 4;
+    if chunk == 0 {
+        return Err(PreprocessError::MalformedGolden {
+            what: "scratch buffer smaller than one sample",
+            at: 0,
+        });
+    }
+    for _ in 0..cases {
+        let mut hb = [0u8; CASE_HEADER_LEN];
+        src.read_exact(&mut hb)?;
+        let h = CaseHeader::parse(&hb);
+        let n = h.n_raw as usize;
+        if n > raw.len() {
+            return Err(PreprocessError::MalformedGolden {
+                what: "case has more raw samples than the buffer holds",
+                at: 64,
+            });
+        }
+        let mut filled = 0;
+        while filled < n {
+            let take = (n - filled).min(chunk / 4);
+            src.read_exact(&mut bytes[..take * 4])?;
+            filled += decode_f32s(&bytes[..take * 4], &mut raw[filled..filled + take]);
+        }
+        let mut eb = [0u8; EXPECTED_LEN];
+        src.read_exact(&mut eb)?;
+        let expected = Outcome::parse(&eb);
+        let result = run_case(&h, &raw[..n], stream);
+        summary.cases += 1;
+        summary.passed += u32::from(result.passes(&expected));
+        report(&h, &result, &expected);
+    }
+    Ok(summary)
+}

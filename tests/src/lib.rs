@@ -1,1 +1,5 @@
-//! Integration-test support.
+//! Integration-test support: synthetic signals for golden vectors and a reusable QEMU
+//! runner for firmware tests.
+
+pub mod qemu;
+pub mod synth;

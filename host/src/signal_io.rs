@@ -1,0 +1,117 @@
+//! Reading raw signal files at their own rates: `FILE[@HZ]` arguments, CSV and raw
+//! little-endian `f32` files.
+
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
+/// A signal file argument: `path` or `path@rate_hz`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalArg {
+    /// The file.
+    pub path: PathBuf,
+    /// Rate from the `@HZ` suffix, if given.
+    pub rate_hz: Option<u32>,
+}
+
+impl std::str::FromStr for SignalArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.rsplit_once('@') {
+            Some((path, rate)) if !path.is_empty() => {
+                let rate_hz = rate
+                    .parse::<u32>()
+                    .map_err(|_| format!("'{rate}' after '@' in '{s}' is not an integer rate in Hz"))?;
+                Ok(Self {
+                    path: PathBuf::from(path),
+                    rate_hz: Some(rate_hz),
+                })
+            }
+            _ => Ok(Self {
+                path: PathBuf::from(s),
+                rate_hz: None,
+            }),
+        }
+    }
+}
+
+/// Reads a one-channel signal.
+///
+/// - `.csv` / `.txt`: one number per line, or several comma-separated columns of
+///   which `column` (0-based) is taken; a first line that is not numeric is a header.
+/// - `.f32`: raw little-endian `f32` samples.
+pub fn read_signal(path: &Path, column: usize) -> Result<Vec<f32>> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let bytes =
+        std::fs::read(path).with_context(|| format!("cannot read signal file {}", path.display()))?;
+    let values = match ext.as_str() {
+        "csv" | "txt" => parse_csv(&bytes, column)
+            .with_context(|| format!("in signal file {}", path.display()))?,
+        "f32" => {
+            if bytes.len() % 4 != 0 {
+                bail!(
+                    "{}: {} bytes is not a whole number of f32 samples",
+                    path.display(),
+                    bytes.len()
+                );
+            }
+            bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        }
+        other => bail!(
+            "{}: unsupported signal file type '.{other}' (use .csv, .txt or .f32)",
+            path.display()
+        ),
+    };
+    if values.is_empty() {
+        bail!("{}: no samples", path.display());
+    }
+    Ok(values)
+}
+
+fn parse_csv(bytes: &[u8], column: usize) -> Result<Vec<f32>> {
+    let text = std::str::from_utf8(bytes).context("not UTF-8 text")?;
+    let mut out = Vec::new();
+    for (line_no, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let field = line.split(',').nth(column).map(str::trim).with_context(|| {
+            format!("line {}: has no column {column} (0-based)", line_no + 1)
+        })?;
+        match field.parse::<f32>() {
+            Ok(v) => out.push(v),
+            Err(_) if out.is_empty() && line_no == 0 => continue, // header
+            Err(_) => bail!("line {}: '{field}' is not a number", line_no + 1),
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_rate_suffix() {
+        let a: SignalArg = "x/ppg.csv@500".parse().unwrap();
+        assert_eq!(a.rate_hz, Some(500));
+        let b: SignalArg = "ppg.csv".parse().unwrap();
+        assert_eq!(b.rate_hz, None);
+        assert!("ppg.csv@fast".parse::<SignalArg>().is_err());
+    }
+
+    #[test]
+    fn csv_with_header_and_columns() {
+        let v = parse_csv(b"t,p\n0,1.5\n0.1,2.5\n", 1).unwrap();
+        assert_eq!(v, vec![1.5, 2.5]);
+        let err = parse_csv(b"1\nx\n", 0).unwrap_err();
+        assert!(format!("{err:#}").contains("line 2"));
+    }
+}

@@ -185,7 +185,11 @@ impl HostFile {
     pub fn read_exact(&mut self, buf: &mut [u8]) -> Result<(), HostFileError> {
         // SAFETY: the host writes at most buf.len() bytes into buf.
         let not_read = unsafe { syscall!(READ, self.handle, buf.as_mut_ptr(), buf.len()) };
-        if not_read == 0 { Ok(()) } else { Err(HostFileError::Read) }
+        if not_read == 0 {
+            Ok(())
+        } else {
+            Err(HostFileError::Read)
+        }
     }
 }
 

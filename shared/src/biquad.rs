@@ -13,7 +13,7 @@ use crate::config::{Band, Corner};
 pub const MAX_SECTIONS: usize = 4;
 
 /// One second-order section, normalised so `a0 = 1`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Biquad {
     b0: f32,
     b1: f32,
@@ -30,7 +30,24 @@ enum Kind {
     HighPass,
 }
 
+impl Default for Biquad {
+    fn default() -> Self {
+        Self::PASS
+    }
+}
+
 impl Biquad {
+    /// The identity section.
+    pub const PASS: Biquad = Biquad {
+        b0: 1.0,
+        b1: 0.0,
+        b2: 0.0,
+        a1: 0.0,
+        a2: 0.0,
+        s1: 0.0,
+        s2: 0.0,
+    };
+
     fn design(kind: Kind, cutoff_hz: f32, q: f32, rate_hz: f32) -> Self {
         let w0 = 2.0 * core::f32::consts::PI * cutoff_hz / rate_hz;
         let cos = libm::cosf(w0);
@@ -89,14 +106,17 @@ fn butterworth_q(order: u8, k: usize) -> f32 {
 }
 
 impl Cascade {
+    /// No sections: passes samples through.
+    pub const EMPTY: Cascade = Cascade {
+        sections: [Biquad::PASS; MAX_SECTIONS],
+        len: 0,
+        primed: false,
+    };
+
     /// Designs the cascade for `band` at the model rate. `band` must have passed
     /// [`crate::SignalConfig::validate`].
     pub fn new(band: &Band) -> Self {
-        let mut c = Self {
-            sections: [Biquad::default(); MAX_SECTIONS],
-            len: 0,
-            primed: false,
-        };
+        let mut c = Self::EMPTY;
         let fs = MODEL_RATE_HZ as f32;
         let mut add = |corner: Option<Corner>, kind: Kind| {
             if let Some(corner) = corner {

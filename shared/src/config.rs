@@ -162,10 +162,7 @@ impl SignalConfig {
             SignalKind::Apw => Self {
                 band: Band {
                     highpass: None,
-                    lowpass: Some(Corner {
-                        hz: 25.0,
-                        order: 4,
-                    }),
+                    lowpass: Some(Corner { hz: 25.0, order: 4 }),
                 },
                 baseline: Baseline::None,
                 affine: Affine::IDENTITY,
@@ -178,10 +175,7 @@ impl SignalConfig {
             SignalKind::Ppg => Self {
                 band: Band {
                     highpass: Some(Corner { hz: 0.3, order: 2 }),
-                    lowpass: Some(Corner {
-                        hz: 10.0,
-                        order: 4,
-                    }),
+                    lowpass: Some(Corner { hz: 10.0, order: 4 }),
                 },
                 baseline: Baseline::Mean,
                 affine: Affine::IDENTITY,
@@ -190,10 +184,7 @@ impl SignalConfig {
             SignalKind::Bcg => Self {
                 band: Band {
                     highpass: Some(Corner { hz: 0.5, order: 2 }),
-                    lowpass: Some(Corner {
-                        hz: 25.0,
-                        order: 4,
-                    }),
+                    lowpass: Some(Corner { hz: 25.0, order: 4 }),
                 },
                 baseline: Baseline::Mean,
                 affine: Affine::IDENTITY,
@@ -224,13 +215,13 @@ impl SignalConfig {
                 }
             }
         }
-        if let (Some(h), Some(l)) = (self.band.highpass, self.band.lowpass) {
-            if h.hz >= l.hz {
-                return Err(PreprocessError::InvalidConfig {
-                    field: "band",
-                    limit: "a high-pass cutoff below the low-pass cutoff",
-                });
-            }
+        if let (Some(h), Some(l)) = (self.band.highpass, self.band.lowpass)
+            && h.hz >= l.hz
+        {
+            return Err(PreprocessError::InvalidConfig {
+                field: "band",
+                limit: "a high-pass cutoff below the low-pass cutoff",
+            });
         }
         if !(self.affine.shift.is_finite()
             && self.affine.scale.is_finite()

@@ -119,7 +119,10 @@ impl fmt::Display for PreprocessError {
                 "clipped or saturated sensor: {at_extreme} of {samples} raw samples sit at the extreme value (longest run {longest_run})"
             ),
             Self::InvalidConfig { field, limit } => {
-                write!(f, "invalid preprocessing configuration: {field} must be {limit}")
+                write!(
+                    f,
+                    "invalid preprocessing configuration: {field} must be {limit}"
+                )
             }
             Self::MalformedGolden { what, at } => {
                 write!(f, "malformed golden-vector file at byte {at}: {what}")

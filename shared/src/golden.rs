@@ -18,12 +18,12 @@
 //! error, the digests cover every window in order. The stream must agree with the
 //! batch form exactly, and both with the expected values.
 
+use crate::WINDOW_LEN;
 use crate::config::{Affine, SignalConfig, SignalKind};
 use crate::digest::Fnv64;
 use crate::error::PreprocessError;
 use crate::pipeline::{Preprocessor, Stream};
 use crate::quantize::Quantizer;
-use crate::WINDOW_LEN;
 
 /// File magic.
 pub const MAGIC: [u8; 4] = *b"CTGV";
@@ -272,12 +272,13 @@ pub fn run_batch(h: &CaseHeader, raw: &[f32]) -> Outcome {
 }
 
 /// Runs one case in streaming form, pushing the raw samples one at a time into
-/// `stream` (passed in so that a caller can keep its ~12 KB off a small stack).
-pub fn run_stream(h: &CaseHeader, raw: &[f32], stream: &mut Option<Stream<WINDOW_LEN>>) -> Outcome {
+/// `stream` (reconfigured in place, so a board can keep its ~12 KB in a static).
+pub fn run_stream(h: &CaseHeader, raw: &[f32], stream: &mut Stream<WINDOW_LEN>) -> Outcome {
     let (mut f, mut i, mut saturated) = (Fnv64::new(), Fnv64::new(), 0u32);
     let status = (|| {
         let (cfg, q) = setup(h)?;
-        let s = stream.insert(Stream::new(h.rate_hz, &cfg, u64::from(h.offset))?);
+        stream.configure(h.rate_hz, &cfg, u64::from(h.offset))?;
+        let s = stream;
         let mut done = 0u32;
         for &x in raw {
             if done == h.windows {
@@ -315,7 +316,7 @@ pub fn run_stream(h: &CaseHeader, raw: &[f32], stream: &mut Option<Stream<WINDOW
 }
 
 /// Runs one case both ways.
-pub fn run_case(h: &CaseHeader, raw: &[f32], stream: &mut Option<Stream<WINDOW_LEN>>) -> CaseResult {
+pub fn run_case(h: &CaseHeader, raw: &[f32], stream: &mut Stream<WINDOW_LEN>) -> CaseResult {
     CaseResult {
         batch: run_batch(h, raw),
         stream: run_stream(h, raw, stream),
@@ -360,7 +361,7 @@ pub fn run_file<S: ByteSource>(
     src: &mut S,
     raw: &mut [f32],
     bytes: &mut [u8],
-    stream: &mut Option<Stream<WINDOW_LEN>>,
+    stream: &mut Stream<WINDOW_LEN>,
     mut report: impl FnMut(&CaseHeader, &CaseResult, &Outcome),
 ) -> Result<Summary, PreprocessError> {
     let mut fh = [0u8; FILE_HEADER_LEN];

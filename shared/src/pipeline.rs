@@ -10,6 +10,10 @@ use crate::error::PreprocessError;
 use crate::resample::{MAX_OUTPUTS_PER_INPUT, Resampler, StreamingResampler};
 use crate::window::{apply_affine, remove_baseline};
 
+/// Largest window offset either form accepts, model-rate samples (~1 year at 125 Hz;
+/// keeps every position computation far from overflow).
+pub const MAX_OFFSET: u64 = u32::MAX as u64;
+
 /// What a finished window covers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindowReport {
@@ -77,6 +81,12 @@ impl Preprocessor {
         }
         let r = &self.resampler;
         let got = raw.len() as u64;
+        if offset > MAX_OFFSET {
+            return Err(PreprocessError::OffsetOutOfRange {
+                offset,
+                max_offset: self.max_offset(got, out.len()).unwrap_or(0),
+            });
+        }
         let needed = r.raw_needed(n);
         if got < needed {
             return Err(PreprocessError::TooShort { needed, got });
@@ -164,23 +174,22 @@ pub struct Stream<const N: usize> {
 
 impl<const N: usize> Stream<N> {
     /// A stream for one channel at `rate_hz`, first window at model-rate `offset`.
+    /// (On a small stack prefer [`Stream::idle`] in a static plus
+    /// [`Stream::configure`], which build the ~12 KB state in place.)
     pub fn new(rate_hz: u32, cfg: &SignalConfig, offset: u64) -> Result<Self, PreprocessError> {
-        cfg.validate()?;
-        let resampler = Resampler::new(rate_hz)?;
-        let (up, down) = resampler.ratio();
-        // A window's raw span must outlast the look-ahead, or three spans would be
-        // open at once.
-        if (N as u64 * u64::from(down)) / u64::from(up) <= resampler.half_taps() as u64 + 2 {
-            return Err(PreprocessError::InvalidConfig {
-                field: "stream window length",
-                limit: "longer than the resampler's look-ahead",
-            });
-        }
-        Ok(Self {
-            cfg: *cfg,
-            resampler: StreamingResampler::from_resampler(resampler),
-            cascade: Cascade::new(&cfg.band),
-            offset,
+        let mut s = Self::idle();
+        s.configure(rate_hz, cfg, offset)?;
+        Ok(s)
+    }
+
+    /// An unconfigured stream (125 Hz identity, APW defaults), usable as a `static`
+    /// initialiser; call [`Stream::configure`] before pushing real data.
+    pub const fn idle() -> Self {
+        Self {
+            cfg: SignalConfig::default_for(crate::SignalKind::Apw),
+            resampler: StreamingResampler::idle(),
+            cascade: Cascade::EMPTY,
+            offset: 0,
             window: [0.0; N],
             fill: 0,
             ready: false,
@@ -192,7 +201,41 @@ impl<const N: usize> Stream<N> {
             stats: [RawStats::new(); 2],
             span: None,
             failed: None,
-        })
+        }
+    }
+
+    /// Reconfigures in place for one channel at `rate_hz`, first window at model-rate
+    /// `offset`, and starts over. On error the stream is left unchanged.
+    pub fn configure(
+        &mut self,
+        rate_hz: u32,
+        cfg: &SignalConfig,
+        offset: u64,
+    ) -> Result<(), PreprocessError> {
+        cfg.validate()?;
+        if offset > MAX_OFFSET {
+            return Err(PreprocessError::InvalidConfig {
+                field: "stream offset",
+                limit: "at most 2^32 - 1 model-rate samples",
+            });
+        }
+        // Check the look-ahead bound on a copy of the ratio before touching state.
+        let probe = crate::resample::ratio_and_half_taps(rate_hz)?;
+        let (up, down, half_taps) = probe;
+        // A window's raw span must outlast the look-ahead, or three spans would be
+        // open at once.
+        if (N as u64 * u64::from(down)) / u64::from(up) <= half_taps as u64 + 2 {
+            return Err(PreprocessError::InvalidConfig {
+                field: "stream window length",
+                limit: "longer than the resampler's look-ahead",
+            });
+        }
+        self.resampler.rebuild(rate_hz)?;
+        self.cfg = *cfg;
+        self.cascade = Cascade::new(&cfg.band);
+        self.offset = offset;
+        self.reset();
+        Ok(())
     }
 
     /// Starts over, as if just constructed.

@@ -79,50 +79,105 @@ fn bessel_i0(x: f32) -> f32 {
     sum
 }
 
+/// The kernel design for one rate (see the module docs).
+struct Design {
+    up: u32,
+    down: u32,
+    half_taps: u32,
+    half_width: f32,
+    cutoff_hz: f32,
+}
+
+fn design(rate_hz: u32) -> Result<Design, PreprocessError> {
+    if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+        return Err(PreprocessError::UnsupportedRate {
+            rate_hz,
+            min_hz: MIN_RATE_HZ,
+            max_hz: MAX_RATE_HZ,
+        });
+    }
+    let g = gcd(MODEL_RATE_HZ, rate_hz);
+    let (up, down) = (MODEL_RATE_HZ / g, rate_hz / g);
+    if rate_hz == MODEL_RATE_HZ {
+        return Ok(Design {
+            up,
+            down,
+            half_taps: 0,
+            half_width: 0.0,
+            cutoff_hz: 0.0,
+        });
+    }
+    let fs = rate_hz as f32;
+    let (cutoff_hz, transition_hz) = if rate_hz < MODEL_RATE_HZ {
+        (0.5 * fs, 0.2 * fs)
+    } else {
+        (
+            0.5 * (PASS_EDGE_HZ + STOP_EDGE_HZ),
+            STOP_EDGE_HZ - PASS_EDGE_HZ,
+        )
+    };
+    // Kaiser: duration (s) = (A − 8) / (2.285 · 2π · Δf).
+    let duration_s = (STOPBAND_DB - 8.0) / (2.285 * 2.0 * core::f32::consts::PI * transition_hz);
+    let half_width = 0.5 * duration_s * fs; // raw samples
+    Ok(Design {
+        up,
+        down,
+        half_taps: libm::floorf(half_width) as u32 + 1,
+        half_width,
+        cutoff_hz,
+    })
+}
+
+/// `(L, M, half_taps)` for `rate_hz` without building the kernel table.
+pub fn ratio_and_half_taps(rate_hz: u32) -> Result<(u32, u32, usize), PreprocessError> {
+    let d = design(rate_hz)?;
+    Ok((d.up, d.down, d.half_taps as usize))
+}
+
 impl Resampler {
+    /// The 125 Hz identity resampler (a placeholder until [`Resampler::rebuild`]).
+    pub const fn identity() -> Self {
+        let mut table = [0.0f32; TABLE_INTERVALS + 2];
+        table[0] = 1.0;
+        Self {
+            rate_hz: MODEL_RATE_HZ,
+            up: 1,
+            down: 1,
+            half_taps: 0,
+            inv_table_step: 1.0,
+            table,
+        }
+    }
+
     /// Builds the resampler for `rate_hz` (integer, 25..=2000 Hz).
     pub fn new(rate_hz: u32) -> Result<Self, PreprocessError> {
-        if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
-            return Err(PreprocessError::UnsupportedRate {
-                rate_hz,
-                min_hz: MIN_RATE_HZ,
-                max_hz: MAX_RATE_HZ,
-            });
-        }
-        let g = gcd(MODEL_RATE_HZ, rate_hz);
-        let up = MODEL_RATE_HZ / g;
-        let down = rate_hz / g;
-        let mut table = [0.0f32; TABLE_INTERVALS + 2];
+        let mut r = Self::identity();
+        r.rebuild(rate_hz)?;
+        Ok(r)
+    }
+
+    /// Rebuilds this resampler for `rate_hz` in place (no 4 KB temporaries on a small
+    /// stack). On error it is left unchanged.
+    pub fn rebuild(&mut self, rate_hz: u32) -> Result<(), PreprocessError> {
+        let d = design(rate_hz)?;
+        self.rate_hz = rate_hz;
+        self.up = d.up;
+        self.down = d.down;
+        self.half_taps = d.half_taps;
+        self.table.fill(0.0);
         if rate_hz == MODEL_RATE_HZ {
-            table[0] = 1.0;
-            return Ok(Self {
-                rate_hz,
-                up,
-                down,
-                half_taps: 0,
-                inv_table_step: 1.0,
-                table,
-            });
+            self.table[0] = 1.0;
+            self.inv_table_step = 1.0;
+            return Ok(());
         }
-        let fs = rate_hz as f32;
-        let (cutoff_hz, transition_hz) = if rate_hz < MODEL_RATE_HZ {
-            (0.5 * fs, 0.2 * fs)
-        } else {
-            (
-                0.5 * (PASS_EDGE_HZ + STOP_EDGE_HZ),
-                STOP_EDGE_HZ - PASS_EDGE_HZ,
-            )
-        };
-        let two_pi = 2.0 * core::f32::consts::PI;
-        // Kaiser: duration (s) = (A − 8) / (2.285 · 2π · Δf); β = 0.1102 (A − 8.7).
-        let duration_s = (STOPBAND_DB - 8.0) / (2.285 * two_pi * transition_hz);
+        let half_width = d.half_width;
+        self.inv_table_step = TABLE_INTERVALS as f32 / half_width;
         let beta = 0.1102 * (STOPBAND_DB - 8.7);
-        let half_width = 0.5 * duration_s * fs; // raw samples
-        let half_taps = libm::floorf(half_width) as u32 + 1;
-        let norm_cutoff = 2.0 * cutoff_hz / fs; // cycles per raw sample × 2
+        let norm_cutoff = 2.0 * d.cutoff_hz / rate_hz as f32; // × 2 cycles per raw sample
         let i0_beta = bessel_i0(beta);
         let step = half_width / TABLE_INTERVALS as f32;
-        for (j, slot) in table.iter_mut().take(TABLE_INTERVALS + 1).enumerate() {
+        // The last slot stays 0 so interpolation just below the edge is safe.
+        for (j, slot) in self.table.iter_mut().take(TABLE_INTERVALS + 1).enumerate() {
             let d = j as f32 * step;
             let x = core::f32::consts::PI * norm_cutoff * d;
             let sinc = if j == 0 { 1.0 } else { libm::sinf(x) / x };
@@ -131,15 +186,7 @@ impl Resampler {
             let window = bessel_i0(beta * libm::sqrtf(arg)) / i0_beta;
             *slot = sinc * window;
         }
-        // The last slot stays 0 so interpolation just below the edge is safe.
-        Ok(Self {
-            rate_hz,
-            up,
-            down,
-            half_taps,
-            inv_table_step: TABLE_INTERVALS as f32 / half_width,
-            table,
-        })
+        Ok(())
     }
 
     /// The raw rate, Hz.
@@ -296,18 +343,27 @@ pub struct StreamingResampler {
 impl StreamingResampler {
     /// A streaming resampler for `rate_hz`.
     pub fn new(rate_hz: u32) -> Result<Self, PreprocessError> {
-        Ok(Self::from_resampler(Resampler::new(rate_hz)?))
+        let mut s = Self::idle();
+        s.rebuild(rate_hz)?;
+        Ok(s)
     }
 
-    /// Wraps an existing resampler.
-    pub fn from_resampler(resampler: Resampler) -> Self {
+    /// The 125 Hz identity, no history (a placeholder for statics).
+    pub const fn idle() -> Self {
         Self {
-            resampler,
+            resampler: Resampler::identity(),
             ring: [0.0; 2 * HISTORY],
             pos: 0,
             received: 0,
             emitted: 0,
         }
+    }
+
+    /// Rebuilds for `rate_hz` in place and forgets all history.
+    pub fn rebuild(&mut self, rate_hz: u32) -> Result<(), PreprocessError> {
+        self.resampler.rebuild(rate_hz)?;
+        self.reset();
+        Ok(())
     }
 
     /// The underlying resampler.
@@ -351,7 +407,9 @@ impl StreamingResampler {
                 break;
             }
             let end = self.pos + HISTORY;
-            let v = self.resampler.interpolate(&self.ring[end - taps..end], phase);
+            let v = self
+                .resampler
+                .interpolate(&self.ring[end - taps..end], phase);
             out.values[out.len] = v;
             out.len += 1;
             self.emitted += 1;

@@ -4,12 +4,16 @@
 use cardiotwin_shared::resample::{Resampler, StreamingResampler};
 use cardiotwin_shared::{MODEL_RATE_HZ, PreprocessError};
 
-const RATES: [u32; 13] = [25, 50, 100, 120, 125, 130, 200, 250, 256, 500, 1000, 1999, 2000];
+const RATES: [u32; 13] = [
+    25, 50, 100, 120, 125, 130, 200, 250, 256, 500, 1000, 1999, 2000,
+];
 
 fn tone(rate: u32, f: f64, amp: f64, phase: f64, seconds: f64) -> Vec<f32> {
     let n = (rate as f64 * seconds) as usize;
     (0..n)
-        .map(|i| (amp * (2.0 * std::f64::consts::PI * f * i as f64 / rate as f64 + phase).sin()) as f32)
+        .map(|i| {
+            (amp * (2.0 * std::f64::consts::PI * f * i as f64 / rate as f64 + phase).sin()) as f32
+        })
         .collect()
 }
 
@@ -34,13 +38,16 @@ fn fit_tone(y: &[f32], f: f64, first: usize) -> (f64, f64) {
 
 fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> [f64; 3] {
     for c in 0..3 {
-        let p = (c..3).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs())).unwrap();
+        let p = (c..3)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap();
         a.swap(c, p);
         b.swap(c, p);
         for r in c + 1..3 {
             let m = a[r][c] / a[c][c];
-            for k in c..3 {
-                a[r][k] -= m * a[c][k];
+            let pivot = a[c];
+            for (x, p) in a[r].iter_mut().zip(pivot).skip(c) {
+                *x -= m * p;
             }
             b[r] -= m * b[c];
         }
@@ -73,7 +80,10 @@ fn passband_within_a_tenth_of_a_db_from_0_to_40_hz() {
             let (a, _) = fit_tone(&y, f, 64);
             let db = 20.0 * a.log10();
             worst = worst.max(db.abs());
-            assert!(db.abs() <= 0.1, "rate {rate} Hz, tone {f} Hz: gain {db:.4} dB");
+            assert!(
+                db.abs() <= 0.1,
+                "rate {rate} Hz, tone {f} Hz: gain {db:.4} dB"
+            );
             f = if f < 2.0 { f + 0.5 } else { f + 2.5 };
         }
     }
@@ -92,14 +102,21 @@ fn tones_above_the_model_nyquist_are_attenuated_by_60_db() {
             let y = resample_all(&r, &raw);
             // Any leakage lands somewhere in 0–62.5 Hz: measure total output power.
             let tail = &y[64..];
-            let rms = (tail.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
+            let rms =
+                (tail.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
             let db = 20.0 * (rms * 2f64.sqrt()).log10();
             worst = worst.max(db);
-            assert!(db <= -60.0, "rate {rate} Hz, tone {f} Hz: only {db:.1} dB down");
+            assert!(
+                db <= -60.0,
+                "rate {rate} Hz, tone {f} Hz: only {db:.1} dB down"
+            );
             f += if nyq > 200.0 { 37.0 } else { 3.0 };
         }
     }
-    println!("weakest stopband attenuation over all rates: {:.1} dB", -worst);
+    println!(
+        "weakest stopband attenuation over all rates: {:.1} dB",
+        -worst
+    );
 }
 
 #[test]
@@ -111,7 +128,10 @@ fn linear_phase_keeps_tones_aligned_with_the_output_clock() {
             let y = resample_all(&r, &raw);
             let (_, phase) = fit_tone(&y, f, 64);
             // sin(ωt + 0.7) = cos(0.7) sin + sin(0.7) cos → atan2(b, a) = 0.7.
-            assert!((phase - 0.7).abs() < 1e-3, "rate {rate}, {f} Hz: phase {phase}");
+            assert!(
+                (phase - 0.7).abs() < 1e-3,
+                "rate {rate}, {f} Hz: phase {phase}"
+            );
         }
     }
 }
@@ -137,7 +157,10 @@ fn output_count_and_positions_follow_the_ratio() {
         assert!(r.raw_needed(n_out + 1) > n_raw);
         // About 125 outputs per second, minus the look-ahead.
         let expect = 1250.0 - r.half_taps() as f64 * 125.0 / rate as f64;
-        assert!((n_out as f64 - expect).abs() <= 1.0, "rate {rate}: {n_out} vs {expect}");
+        assert!(
+            (n_out as f64 - expect).abs() <= 1.0,
+            "rate {rate}: {n_out} vs {expect}"
+        );
     }
 }
 
@@ -167,7 +190,11 @@ fn streaming_equals_batch_bit_for_bit() {
 fn unsupported_rates_are_refused_with_the_limits() {
     for rate in [0, 24, 2001, u32::MAX] {
         match Resampler::new(rate) {
-            Err(PreprocessError::UnsupportedRate { rate_hz, min_hz, max_hz }) => {
+            Err(PreprocessError::UnsupportedRate {
+                rate_hz,
+                min_hz,
+                max_hz,
+            }) => {
                 assert_eq!((rate_hz, min_hz, max_hz), (rate, 25, 2000));
             }
             other => panic!("rate {rate}: {:?}", other.map(|r| r.rate_hz())),
@@ -179,6 +206,9 @@ fn unsupported_rates_are_refused_with_the_limits() {
 fn every_integer_rate_builds_within_the_fixed_state() {
     for rate in 25..=2000 {
         let r = Resampler::new(rate).unwrap();
-        assert!(r.half_taps() <= cardiotwin_shared::resample::MAX_HALF_TAPS, "rate {rate}");
+        assert!(
+            r.half_taps() <= cardiotwin_shared::resample::MAX_HALF_TAPS,
+            "rate {rate}"
+        );
     }
 }

@@ -11,7 +11,7 @@ use cardiotwin_shared::{PreprocessError, SignalKind, Stream, WINDOW_LEN};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{hprint, hprintln};
 
-static mut STREAM: Option<Stream<WINDOW_LEN>> = None;
+static mut STREAM: Stream<WINDOW_LEN> = Stream::idle();
 
 struct ChannelResult {
     init_instructions: u64,
@@ -23,20 +23,20 @@ struct ChannelResult {
 
 fn run_channel(
     kind: SignalKind,
-    slot: &mut Option<Stream<WINDOW_LEN>>,
+    s: &mut Stream<WINDOW_LEN>,
     counter: &InstructionCounter,
 ) -> Result<ChannelResult, PreprocessError> {
     let (cfg, quant) = demo::config(kind)?;
-    let (stream, init_instructions) = counter.measure(|| Stream::new(demo::RATE_HZ, &cfg, 0));
-    let s = slot.insert(stream?);
+    let (configured, init_instructions) = counter.measure(|| s.configure(demo::RATE_HZ, &cfg, 0));
+    configured?;
     let mut q = [0i8; WINDOW_LEN];
     let (result, stream_instructions) = counter.measure(|| {
         for i in 0..demo::SAMPLES {
-            if s.push(demo::sample(kind, i))?.is_some() {
-                if let Some(w) = s.window() {
-                    let r = quant.quantize(w, &mut q);
-                    return Ok((digest_f32(w), digest_i8(&q), r.saturated));
-                }
+            if s.push(demo::sample(kind, i))?.is_some()
+                && let Some(w) = s.window()
+            {
+                let r = quant.quantize(w, &mut q);
+                return Ok((digest_f32(w), digest_i8(&q), r.saturated));
             }
         }
         Err(PreprocessError::TooShort {
@@ -63,7 +63,9 @@ fn main() -> ! {
     let loop_iterations = 100_000u32;
     let counted = board::calibrate(&counter, loop_iterations);
     // SAFETY: the only reference to STREAM, taken once before anything else runs.
-    let slot = unsafe { &mut *(&raw mut STREAM) };
+    let Some(slot) = (unsafe { (&raw mut STREAM).as_mut() }) else {
+        board::exit(false)
+    };
     hprint!(
         "{{\"board\":\"mps2-an386\",\"record\":\"demo_250hz\",\"rate_hz\":{},\"window\":{},\"calibration\":{{\"loop_instructions\":{},\"counted\":{}}},\"signals\":[",
         demo::RATE_HZ,
@@ -90,7 +92,11 @@ fn main() -> ! {
             }
             Err(e) => {
                 ok = false;
-                hprint!("{sep}{{\"signal\":\"{}\",\"error\":\"{}\"}}", kind.name(), e);
+                hprint!(
+                    "{sep}{{\"signal\":\"{}\",\"error\":\"{}\"}}",
+                    kind.name(),
+                    e
+                );
             }
         }
     }

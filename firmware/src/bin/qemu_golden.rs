@@ -17,7 +17,7 @@ const MAX_RAW: usize = 20_000;
 
 static mut RAW: [f32; MAX_RAW] = [0.0; MAX_RAW];
 static mut BYTES: [u8; 4096] = [0; 4096];
-static mut STREAM: Option<Stream<WINDOW_LEN>> = None;
+static mut STREAM: Stream<WINDOW_LEN> = Stream::idle();
 
 struct Source(HostFile);
 
@@ -47,12 +47,14 @@ fn main() -> ! {
         }
     };
     // SAFETY: the only references to these statics, taken once here.
-    let (raw, bytes, stream) = unsafe {
+    let (Some(raw), Some(bytes), Some(stream)) = (unsafe {
         (
-            &mut *(&raw mut RAW),
-            &mut *(&raw mut BYTES),
-            &mut *(&raw mut STREAM),
+            (&raw mut RAW).as_mut(),
+            (&raw mut BYTES).as_mut(),
+            (&raw mut STREAM).as_mut(),
         )
+    }) else {
+        board::exit(false)
     };
     let mut src = Source(file);
     let result = golden::run_file(&mut src, raw, bytes, stream, |h, r, expected| {

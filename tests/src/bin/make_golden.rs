@@ -73,33 +73,88 @@ fn specs() -> Vec<Spec> {
     use SignalKind::*;
     vec![
         // The dataset rate, every signal, offsets inside the 10.24 s record.
-        Spec { offset: 0, seconds: Some(10.24), ..spec("apw_250_dataset", Apw, 250) },
-        Spec { offset: 128, seconds: Some(10.24), hr: 110.0, ..spec("ppg_250_dataset", Ppg, 250) },
-        Spec { offset: 240, seconds: Some(10.24), hr: 48.0, ..spec("bcg_250_dataset", Bcg, 250) },
+        Spec {
+            offset: 0,
+            seconds: Some(10.24),
+            ..spec("apw_250_dataset", Apw, 250)
+        },
+        Spec {
+            offset: 128,
+            seconds: Some(10.24),
+            hr: 110.0,
+            ..spec("ppg_250_dataset", Ppg, 250)
+        },
+        Spec {
+            offset: 240,
+            seconds: Some(10.24),
+            hr: 48.0,
+            ..spec("bcg_250_dataset", Bcg, 250)
+        },
         // Sensor rates: up-, down- and non-integer-ratio resampling.
-        Spec { hr: 60.0, ..spec("apw_25", Apw, 25) },
+        Spec {
+            hr: 60.0,
+            ..spec("apw_25", Apw, 25)
+        },
         spec("ppg_50", Ppg, 50),
         spec("bcg_100", Bcg, 100),
         spec("apw_125_identity", Apw, 125),
         spec("ppg_200", Ppg, 200),
         spec("bcg_256_l125", Bcg, 256),
-        Spec { offset: 17, ..spec("ppg_500", Ppg, 500) },
+        Spec {
+            offset: 17,
+            ..spec("ppg_500", Ppg, 500)
+        },
         spec("apw_1000", Apw, 1000),
-        Spec { hr: 140.0, ..spec("bcg_2000", Bcg, 2000) },
+        Spec {
+            hr: 140.0,
+            ..spec("bcg_2000", Bcg, 2000)
+        },
         spec("ppg_1999_l125", Ppg, 1999),
         // Consecutive windows through one stream (filters run on across windows).
-        Spec { windows: 2, offset: 40, ..spec("ppg_100_two_windows", Ppg, 100) },
-        Spec { windows: 3, ..spec("bcg_25_three_windows", Bcg, 25) },
+        Spec {
+            windows: 2,
+            offset: 40,
+            ..spec("ppg_100_two_windows", Ppg, 100)
+        },
+        Spec {
+            windows: 3,
+            ..spec("bcg_25_three_windows", Bcg, 25)
+        },
         // Quantiser saturation: a scale too fine for the signal.
-        Spec { quant: (1.0 / 256.0, 10), ..spec("apw_250_saturating", Apw, 250) },
+        Spec {
+            quant: (1.0 / 256.0, 10),
+            ..spec("apw_250_saturating", Apw, 250)
+        },
         // Bad input: each must give its error, on both sides.
-        Spec { corrupt: Corrupt::Nan(1234), ..spec("err_nan_ppg", Ppg, 250) },
-        Spec { corrupt: Corrupt::Inf(7), ..spec("err_inf_apw", Apw, 500) },
-        Spec { corrupt: Corrupt::Flat(1.0), ..spec("err_flat_bcg", Bcg, 250) },
-        Spec { corrupt: Corrupt::ClipAbove(100.0), ..spec("err_clipped_apw", Apw, 250) },
-        Spec { seconds: Some(2.0), ..spec("err_too_short_apw", Apw, 250) },
-        Spec { seconds: Some(10.0), ..spec("err_rate_24_ppg", Ppg, 24) },
-        Spec { offset: 400, seconds: Some(10.24), ..spec("err_offset_bcg", Bcg, 250) },
+        Spec {
+            corrupt: Corrupt::Nan(1234),
+            ..spec("err_nan_ppg", Ppg, 250)
+        },
+        Spec {
+            corrupt: Corrupt::Inf(7),
+            ..spec("err_inf_apw", Apw, 500)
+        },
+        Spec {
+            corrupt: Corrupt::Flat(1.0),
+            ..spec("err_flat_bcg", Bcg, 250)
+        },
+        Spec {
+            corrupt: Corrupt::ClipAbove(100.0),
+            ..spec("err_clipped_apw", Apw, 250)
+        },
+        Spec {
+            seconds: Some(2.0),
+            ..spec("err_too_short_apw", Apw, 250)
+        },
+        Spec {
+            seconds: Some(10.0),
+            ..spec("err_rate_24_ppg", Ppg, 24)
+        },
+        Spec {
+            offset: 400,
+            seconds: Some(10.24),
+            ..spec("err_offset_bcg", Bcg, 250)
+        },
     ]
 }
 
@@ -108,7 +163,8 @@ fn samples(s: &Spec, seed: u64) -> Result<Vec<f32>> {
         Some(t) => t,
         None => {
             let r = Resampler::new(s.rate).with_context(|| s.name)?;
-            let needed = r.raw_needed(u64::from(s.offset) + u64::from(s.windows) * WINDOW_LEN as u64);
+            let needed =
+                r.raw_needed(u64::from(s.offset) + u64::from(s.windows) * WINDOW_LEN as u64);
             (needed + 8) as f64 / f64::from(s.rate)
         }
     };
@@ -142,15 +198,31 @@ fn golden_bytes() -> Result<(Vec<u8>, usize)> {
             q_zero: s.quant.1,
             n_raw: raw.len() as u32,
         };
-        let r = golden::run_case(&h, &raw, &mut None);
+        let r = golden::run_case(&h, &raw, &mut cardiotwin_shared::Stream::idle());
         if r.batch != r.stream {
-            bail!("case {}: stream {:?} differs from batch {:?}", s.name, r.stream, r.batch);
+            bail!(
+                "case {}: stream {:?} differs from batch {:?}",
+                s.name,
+                r.stream,
+                r.batch
+            );
         }
         let expect_error = s.name.starts_with("err_");
         if expect_error == (r.batch.status == 0) {
-            bail!("case {}: status {} is not what the case is for", s.name, r.batch.status);
+            bail!(
+                "case {}: status {} is not what the case is for",
+                s.name,
+                r.batch.status
+            );
         }
-        eprintln!("{:<24} rate {:>4} raw {:>6} status {} saturated {}", s.name, s.rate, raw.len(), r.batch.status, r.batch.saturated);
+        eprintln!(
+            "{:<24} rate {:>4} raw {:>6} status {} saturated {}",
+            s.name,
+            s.rate,
+            raw.len(),
+            r.batch.status,
+            r.batch.saturated
+        );
         out.extend_from_slice(&h.to_bytes());
         for v in &raw {
             out.extend_from_slice(&v.to_le_bytes());
@@ -178,10 +250,14 @@ fn main() -> Result<()> {
     if max_raw > 20_000 {
         bail!("a case has {max_raw} raw samples; qemu-golden's buffer holds 20000");
     }
-    for (name, bytes) in [("preprocess.ctgv", golden), ("demo_250hz.f32", demo_bytes())] {
+    for (name, bytes) in [
+        ("preprocess.ctgv", golden),
+        ("demo_250hz.f32", demo_bytes()),
+    ] {
         let path = dir.join(name);
         if check {
-            let on_disk = std::fs::read(&path).with_context(|| format!("read {}", path.display()))?;
+            let on_disk =
+                std::fs::read(&path).with_context(|| format!("read {}", path.display()))?;
             if on_disk != bytes {
                 bail!("{} differs from what make-golden produces", path.display());
             }
@@ -189,7 +265,8 @@ fn main() -> Result<()> {
         } else {
             let tmp = path.with_extension("tmp");
             std::fs::write(&tmp, &bytes).with_context(|| format!("write {}", tmp.display()))?;
-            std::fs::rename(&tmp, &path).with_context(|| format!("rename to {}", path.display()))?;
+            std::fs::rename(&tmp, &path)
+                .with_context(|| format!("rename to {}", path.display()))?;
             eprintln!("wrote {} ({} bytes)", path.display(), bytes.len());
         }
     }

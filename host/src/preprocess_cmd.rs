@@ -3,21 +3,13 @@
 
 use crate::signal_io::{SignalArg, read_signal};
 use anyhow::{Context, Result, bail};
+use cardiotwin_firmware::demo;
 use cardiotwin_shared::digest::{digest_f32, digest_i8};
 use cardiotwin_shared::pipeline::Preprocessor;
 use cardiotwin_shared::{MODEL_RATE_HZ, Quantizer, SignalConfig, SignalKind, WINDOW_LEN};
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
-
-/// The bundled demo record: 10.24 s of synthetic APW, PPG and BCG at 250 Hz, the same
-/// record the QEMU demo binary embeds (written by `cargo run -p cardiotwin-tests --bin
-/// make-golden`).
-pub const DEMO_RECORD: &[u8] = include_bytes!("../../shared/golden/demo_250hz.f32");
-/// Rate of [`DEMO_RECORD`], Hz.
-pub const DEMO_RATE_HZ: u32 = 250;
-/// Samples per channel in [`DEMO_RECORD`].
-pub const DEMO_SAMPLES: usize = 2560;
 
 /// Arguments of `cardiotwin preprocess`.
 #[derive(clap::Args, Debug)]
@@ -49,7 +41,9 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Run all three signals of the bundled demo record instead of a file.
+    /// Run all three signals of the bundled demo record (10.24 s at 250 Hz, the
+    /// record `cargo qemu-demo` runs on the emulated wearable, with its scaling and
+    /// quantisation) instead of a file; the digests match the board's.
     #[arg(long, conflicts_with_all = ["input", "signal"])]
     pub demo: bool,
 }
@@ -111,15 +105,20 @@ fn process(
     raw: &[f32],
     rate_hz: u32,
     offset: u64,
+    cfg: &SignalConfig,
     quant: Option<Quantizer>,
 ) -> Result<ChannelReport> {
-    let cfg = SignalConfig::default_for(kind);
     let start = std::time::Instant::now();
-    let pre = Preprocessor::new(rate_hz, &cfg).with_context(|| format!("{} channel", kind.name()))?;
+    let pre =
+        Preprocessor::new(rate_hz, &cfg).with_context(|| format!("{} channel", kind.name()))?;
     let mut w = vec![0.0f32; WINDOW_LEN];
-    let rep = pre
-        .window(raw, offset, &mut w)
-        .with_context(|| format!("{} channel ({} samples at {rate_hz} Hz)", kind.name(), raw.len()))?;
+    let rep = pre.window(raw, offset, &mut w).with_context(|| {
+        format!(
+            "{} channel ({} samples at {rate_hz} Hz)",
+            kind.name(),
+            raw.len()
+        )
+    })?;
     let mut q = vec![0i8; WINDOW_LEN];
     let quantized = quant.map(|qz| {
         let r = qz.quantize(&w, &mut q);
@@ -136,7 +135,9 @@ fn process(
     let var = w.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
     let (lo, hi) = w
         .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     let (up, down) = pre.resampler().ratio();
     Ok(ChannelReport {
         signal: kind.name(),
@@ -157,21 +158,6 @@ fn process(
     })
 }
 
-/// Splits the demo record into its three channels.
-pub fn demo_channels() -> Result<[(SignalKind, Vec<f32>); 3]> {
-    if DEMO_RECORD.len() != 3 * DEMO_SAMPLES * 4 {
-        bail!("bundled demo record has {} bytes, expected {}", DEMO_RECORD.len(), 3 * DEMO_SAMPLES * 4);
-    }
-    let all: Vec<f32> = DEMO_RECORD
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    Ok(SignalKind::ALL.map(|k| {
-        let c = usize::from(k.code());
-        (k, all[c * DEMO_SAMPLES..(c + 1) * DEMO_SAMPLES].to_vec())
-    }))
-}
-
 /// Runs the command.
 pub fn run(args: &Args) -> Result<()> {
     let quant = args
@@ -181,20 +167,29 @@ pub fn run(args: &Args) -> Result<()> {
         .context("--quant-scale/--quant-zero")?;
     let mut reports = Vec::new();
     if args.demo {
-        for (kind, raw) in demo_channels()? {
-            reports.push(process(kind, &raw, DEMO_RATE_HZ, args.offset, quant)?);
+        for kind in SignalKind::ALL {
+            let raw: Vec<f32> = (0..demo::SAMPLES).map(|i| demo::sample(kind, i)).collect();
+            let (cfg, demo_quant) = demo::config(kind)?;
+            let q = quant.or(Some(demo_quant));
+            reports.push(process(kind, &raw, demo::RATE_HZ, args.offset, &cfg, q)?);
         }
     } else {
         let (Some(kind), Some(input)) = (args.signal, args.input.as_ref()) else {
             bail!("--signal and --input are required (or use --demo)");
         };
         let rate = match (input.rate_hz, args.rate) {
-            (Some(a), Some(b)) if a != b => bail!("rate given twice: {a} Hz in --input, {b} Hz in --rate"),
+            (Some(a), Some(b)) if a != b => {
+                bail!("rate given twice: {a} Hz in --input, {b} Hz in --rate")
+            }
             (Some(r), _) | (None, Some(r)) => r,
-            (None, None) => bail!("no rate for {}: write FILE@HZ or pass --rate", input.path.display()),
+            (None, None) => bail!(
+                "no rate for {}: write FILE@HZ or pass --rate",
+                input.path.display()
+            ),
         };
         let raw = read_signal(&input.path, args.column)?;
-        reports.push(process(kind, &raw, rate, args.offset, quant)?);
+        let cfg = SignalConfig::default_for(kind);
+        reports.push(process(kind, &raw, rate, args.offset, &cfg, quant)?);
     }
     if let Some(path) = &args.out {
         write_windows(path, &reports)?;
@@ -255,7 +250,10 @@ fn print_table(reports: &[ChannelReport]) {
             r.micros
         );
         if let Some(q) = &r.quantized {
-            println!("     int8: scale {} zero {} saturated {} digest {}", q.scale, q.zero_point, q.saturated, q.digest_i8);
+            println!(
+                "     int8: scale {} zero {} saturated {} digest {}",
+                q.scale, q.zero_point, q.saturated, q.digest_i8
+            );
         }
     }
 }

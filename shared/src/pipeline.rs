@@ -169,6 +169,8 @@ pub struct Stream<const N: usize> {
     // overlap in time because of the resampler's look-ahead).
     stats: [RawStats; 2],
     span: Option<u64>,
+    // First raw index of the span after `span` (cached: one division per window).
+    span_end: u64,
     failed: Option<PreprocessError>,
 }
 
@@ -200,6 +202,7 @@ impl<const N: usize> Stream<N> {
             windows: 0,
             stats: [RawStats::new(); 2],
             span: None,
+            span_end: 0,
             failed: None,
         }
     }
@@ -250,6 +253,7 @@ impl<const N: usize> Stream<N> {
         self.windows = 0;
         self.stats = [RawStats::new(); 2];
         self.span = None;
+        self.span_end = self.boundary(0);
         self.failed = None;
     }
 
@@ -294,9 +298,10 @@ impl<const N: usize> Stream<N> {
             self.pending_len = 0;
         }
         // Which window's raw span this sample belongs to.
-        let next = self.span.map_or(0, |w| w + 1);
-        if i >= self.boundary(next) {
+        if i >= self.span_end {
+            let next = self.span.map_or(0, |w| w + 1);
             self.span = Some(next);
+            self.span_end = self.boundary(next + 1);
             self.stats[(next % 2) as usize] = RawStats::new();
         }
         if let Some(w) = self.span {

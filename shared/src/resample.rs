@@ -49,6 +49,9 @@ pub struct Resampler {
     down: u32,
     half_taps: u32,
     inv_table_step: f32,
+    // Either the L polyphase branches themselves (`bank`, when L·taps fits), or the
+    // half kernel tabulated for interpolation.
+    bank: bool,
     table: [f32; TABLE_INTERVALS + 2],
 }
 
@@ -77,6 +80,27 @@ fn bessel_i0(x: f32) -> f32 {
         k += 1.0;
     }
     sum
+}
+
+/// The continuous kernel: Kaiser-windowed sinc over ±`half_width` raw samples.
+struct Kernel {
+    norm_cutoff: f32,
+    half_width: f32,
+    beta: f32,
+    i0_beta: f32,
+}
+
+impl Kernel {
+    fn at(&self, distance: f32) -> f32 {
+        let d = libm::fabsf(distance);
+        let r = d / self.half_width;
+        if r >= 1.0 {
+            return 0.0;
+        }
+        let x = core::f32::consts::PI * self.norm_cutoff * d;
+        let sinc = if x == 0.0 { 1.0 } else { libm::sinf(x) / x };
+        sinc * bessel_i0(self.beta * libm::sqrtf(1.0 - r * r)) / self.i0_beta
+    }
 }
 
 /// The kernel design for one rate (see the module docs).
@@ -145,6 +169,7 @@ impl Resampler {
             down: 1,
             half_taps: 0,
             inv_table_step: 1.0,
+            bank: false,
             table,
         }
     }
@@ -165,6 +190,7 @@ impl Resampler {
         self.down = d.down;
         self.half_taps = d.half_taps;
         self.table.fill(0.0);
+        self.bank = false;
         if rate_hz == MODEL_RATE_HZ {
             self.table[0] = 1.0;
             self.inv_table_step = 1.0;
@@ -173,18 +199,35 @@ impl Resampler {
         let half_width = d.half_width;
         self.inv_table_step = TABLE_INTERVALS as f32 / half_width;
         let beta = 0.1102 * (STOPBAND_DB - 8.7);
-        let norm_cutoff = 2.0 * d.cutoff_hz / rate_hz as f32; // × 2 cycles per raw sample
-        let i0_beta = bessel_i0(beta);
-        let step = half_width / TABLE_INTERVALS as f32;
-        // The last slot stays 0 so interpolation just below the edge is safe.
-        for (j, slot) in self.table.iter_mut().take(TABLE_INTERVALS + 1).enumerate() {
-            let d = j as f32 * step;
-            let x = core::f32::consts::PI * norm_cutoff * d;
-            let sinc = if j == 0 { 1.0 } else { libm::sinf(x) / x };
-            let r = d / half_width;
-            let arg = if r < 1.0 { 1.0 - r * r } else { 0.0 };
-            let window = bessel_i0(beta * libm::sqrtf(arg)) / i0_beta;
-            *slot = sinc * window;
+        let kernel = Kernel {
+            norm_cutoff: 2.0 * d.cutoff_hz / rate_hz as f32, // × 2 cycles per raw sample
+            half_width,
+            beta,
+            i0_beta: bessel_i0(beta),
+        };
+        let taps = self.taps();
+        self.bank = (self.up as usize) * taps <= self.table.len();
+        if self.bank {
+            // Every branch exactly, normalised to unit sum (DC gain exactly 1).
+            let h = self.half_taps as i32;
+            for phase in 0..self.up as usize {
+                let frac = phase as f32 / self.up as f32;
+                let branch = &mut self.table[phase * taps..(phase + 1) * taps];
+                let mut sum = 0.0f32;
+                for (t, c) in branch.iter_mut().enumerate() {
+                    *c = kernel.at((t as i32 - h) as f32 - frac);
+                    sum += *c;
+                }
+                for c in branch.iter_mut() {
+                    *c /= sum;
+                }
+            }
+        } else {
+            let step = half_width / TABLE_INTERVALS as f32;
+            // The last slot stays 0 so interpolation just below the edge is safe.
+            for (j, slot) in self.table.iter_mut().take(TABLE_INTERVALS + 1).enumerate() {
+                *slot = kernel.at(j as f32 * step);
+            }
         }
         Ok(())
     }
@@ -211,11 +254,10 @@ impl Resampler {
 
     /// Index of the raw sample at or just before output `n`, and the fractional
     /// position past it.
-    fn position(&self, n: u64) -> (u64, f32) {
+    fn position(&self, n: u64) -> (u64, u32) {
         let num = n * u64::from(self.down);
         let up = u64::from(self.up);
-        let phase = (num % up) as f32 / self.up as f32;
-        (num / up, phase)
+        (num / up, (num % up) as u32)
     }
 
     /// Raw samples needed before outputs `0..n_out` can all be computed.
@@ -256,18 +298,31 @@ impl Resampler {
     }
 
     /// One output from the `taps()` raw samples centred on its position (`history`
-    /// ends `half_taps` samples after the raw sample at or before the position).
+    /// ends `half_taps` samples after the raw sample at or before the position), at
+    /// polyphase branch `phase` (position `phase / L` past that sample).
     /// The one kernel both forms call, so they agree bit for bit.
     #[inline]
-    fn interpolate(&self, history: &[f32], phase: f32) -> f32 {
+    fn interpolate(&self, history: &[f32], phase: u32) -> f32 {
         // Relative to the centre sample: a constant stays exactly constant, and a
         // large level (APW ~100 mmHg) costs no precision in the pulsatile part.
         let centre = history.get(self.half_taps as usize).copied().unwrap_or(0.0);
+        if self.bank {
+            // Pre-normalised branch coefficients: a plain dot product.
+            let taps = history.len();
+            let start = phase as usize * taps;
+            let coeffs = self.table.get(start..start + taps).unwrap_or(&[]);
+            let mut acc = 0.0f32;
+            for (&c, &x) in coeffs.iter().zip(history) {
+                acc += c * (x - centre);
+            }
+            return centre + acc;
+        }
+        let frac = phase as f32 / self.up as f32;
         let mut acc = 0.0f32;
         let mut weight = 0.0f32;
         let h = self.half_taps as i32;
         for (t, &x) in history.iter().enumerate() {
-            let c = self.coefficient((t as i32 - h) as f32 - phase);
+            let c = self.coefficient((t as i32 - h) as f32 - frac);
             acc += c * (x - centre);
             weight += c;
         }
@@ -338,6 +393,10 @@ pub struct StreamingResampler {
     pos: usize,
     received: u64,
     emitted: u64,
+    // Position of the next output (`emitted`), advanced incrementally: no 64-bit
+    // division per sample on the device.
+    next_index: u64,
+    next_phase: u32,
 }
 
 impl StreamingResampler {
@@ -356,6 +415,8 @@ impl StreamingResampler {
             pos: 0,
             received: 0,
             emitted: 0,
+            next_index: 0,
+            next_phase: 0,
         }
     }
 
@@ -386,6 +447,8 @@ impl StreamingResampler {
         self.pos = 0;
         self.received = 0;
         self.emitted = 0;
+        self.next_index = 0;
+        self.next_phase = 0;
     }
 
     /// Pushes one raw sample; returns the outputs it completes.
@@ -401,18 +464,18 @@ impl StreamingResampler {
         let mut out = Produced::default();
         let h = u64::from(self.resampler.half_taps);
         let taps = self.resampler.taps();
-        while out.len < MAX_OUTPUTS_PER_INPUT {
-            let (i, phase) = self.resampler.position(self.emitted);
-            if i + h > newest {
-                break;
-            }
+        let (up, down) = (self.resampler.up, self.resampler.down);
+        while out.len < MAX_OUTPUTS_PER_INPUT && self.next_index + h <= newest {
             let end = self.pos + HISTORY;
             let v = self
                 .resampler
-                .interpolate(&self.ring[end - taps..end], phase);
+                .interpolate(&self.ring[end - taps..end], self.next_phase);
             out.values[out.len] = v;
             out.len += 1;
             self.emitted += 1;
+            let phase = self.next_phase + down;
+            self.next_index += u64::from(phase / up);
+            self.next_phase = phase % up;
         }
         out
     }

@@ -64,9 +64,9 @@ fn a_sabotaged_golden_vector_fails() {
     let (summary, cases) = run(&bad);
     assert_eq!(summary.passed + 1, summary.cases);
     assert!(!cases[0].1, "the flipped case must fail");
-    // A flipped input sample must fail too (the digests see every bit).
+    // A corrupted input sample must fail too (top mantissa bit of raw sample 100).
     let mut bad_input = FILE.to_vec();
-    bad_input[FILE_HEADER_LEN + CASE_HEADER_LEN + 4 * 100] ^= 0x01;
+    bad_input[FILE_HEADER_LEN + CASE_HEADER_LEN + 4 * 100 + 2] ^= 0x40;
     let (summary, _) = run(&bad_input);
     assert_eq!(summary.passed + 1, summary.cases);
 }

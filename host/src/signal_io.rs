@@ -18,9 +18,9 @@ impl std::str::FromStr for SignalArg {
     fn from_str(s: &str) -> Result<Self, String> {
         match s.rsplit_once('@') {
             Some((path, rate)) if !path.is_empty() => {
-                let rate_hz = rate
-                    .parse::<u32>()
-                    .map_err(|_| format!("'{rate}' after '@' in '{s}' is not an integer rate in Hz"))?;
+                let rate_hz = rate.parse::<u32>().map_err(|_| {
+                    format!("'{rate}' after '@' in '{s}' is not an integer rate in Hz")
+                })?;
                 Ok(Self {
                     path: PathBuf::from(path),
                     rate_hz: Some(rate_hz),
@@ -45,8 +45,8 @@ pub fn read_signal(path: &Path, column: usize) -> Result<Vec<f32>> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    let bytes =
-        std::fs::read(path).with_context(|| format!("cannot read signal file {}", path.display()))?;
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read signal file {}", path.display()))?;
     let values = match ext.as_str() {
         "csv" | "txt" => parse_csv(&bytes, column)
             .with_context(|| format!("in signal file {}", path.display()))?,
@@ -82,9 +82,11 @@ fn parse_csv(bytes: &[u8], column: usize) -> Result<Vec<f32>> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let field = line.split(',').nth(column).map(str::trim).with_context(|| {
-            format!("line {}: has no column {column} (0-based)", line_no + 1)
-        })?;
+        let field = line
+            .split(',')
+            .nth(column)
+            .map(str::trim)
+            .with_context(|| format!("line {}: has no column {column} (0-based)", line_no + 1))?;
         match field.parse::<f32>() {
             Ok(v) => out.push(v),
             Err(_) if out.is_empty() && line_no == 0 => continue, // header

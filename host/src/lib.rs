@@ -3,7 +3,11 @@
 //!
 //! Module map (see `../shared/DESIGN.md` beside the repository):
 //! - [`signal_io`]: reading raw signal files (CSV, raw little-endian f32) at their own rates.
+//! - [`sim`]: the 1D arterial network solver (openBF-format networks, Boileau 2015 benchmark).
 //! - [`preprocess_cmd`]: the `cardiotwin preprocess` command on top of the shared crate.
 
+/// The 55-artery tree and its 3D geometry (data in `host/data/network55/`).
+pub mod anatomy;
 pub mod preprocess_cmd;
 pub mod signal_io;
+pub mod sim;

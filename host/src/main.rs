@@ -15,12 +15,20 @@ enum Command {
     /// Run the shared preprocessing (resample to 125 Hz, band-limit, window, scale,
     /// quantise) on a raw signal file, exactly as the wearable does.
     Preprocess(cardiotwin::preprocess_cmd::Args),
+    /// Run a 1D arterial network (openBF YAML) to its periodic steady state and write
+    /// the last cycle of every vessel as CSV plus summary.json.
+    #[command(name = "sim-1d")]
+    Sim1d(cardiotwin::sim::cli::Sim1dArgs),
+    /// Throughput benchmarks (JSON on stdout).
+    Bench(cardiotwin::sim::cli::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),
+        Command::Sim1d(args) => cardiotwin::sim::cli::run_sim1d(&args),
+        Command::Bench(args) => cardiotwin::sim::cli::run_bench(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -110,7 +110,7 @@ fn process(
 ) -> Result<ChannelReport> {
     let start = std::time::Instant::now();
     let pre =
-        Preprocessor::new(rate_hz, &cfg).with_context(|| format!("{} channel", kind.name()))?;
+        Preprocessor::new(rate_hz, cfg).with_context(|| format!("{} channel", kind.name()))?;
     let mut w = vec![0.0f32; WINDOW_LEN];
     let rep = pre.window(raw, offset, &mut w).with_context(|| {
         format!(

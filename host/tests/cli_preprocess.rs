@@ -13,7 +13,11 @@ fn cardiotwin(args: &[&str]) -> std::process::Output {
 #[test]
 fn demo_json_reports_three_channels_with_digests() {
     let out = cardiotwin(&["preprocess", "--demo", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let arr = j.as_array().unwrap();
     assert_eq!(arr.len(), 3);
@@ -32,7 +36,11 @@ fn a_csv_with_a_nan_names_the_sample_and_fails() {
     let path = dir.join("apw.csv");
     let mut text = String::from("p_mmhg\n");
     for i in 0..3000 {
-        let v = if i == 1500 { f32::NAN } else { 80.0 + 20.0 * (i as f32 * 0.03).sin() };
+        let v = if i == 1500 {
+            f32::NAN
+        } else {
+            80.0 + 20.0 * (i as f32 * 0.03).sin()
+        };
         text.push_str(&format!("{v}\n"));
     }
     std::fs::write(&path, text).unwrap();
@@ -42,7 +50,13 @@ fn a_csv_with_a_nan_names_the_sample_and_fails() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("raw sample 1500 is NaN or infinite"), "{err}");
     // Without a rate the command says how to give one.
-    let out = cardiotwin(&["preprocess", "--signal", "apw", "--input", path.to_str().unwrap()]);
+    let out = cardiotwin(&[
+        "preprocess",
+        "--signal",
+        "apw",
+        "--input",
+        path.to_str().unwrap(),
+    ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("FILE@HZ"));
     let _ = std::fs::remove_dir_all(&dir);
 }

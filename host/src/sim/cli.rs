@@ -1,0 +1,189 @@
+//! The `cardiotwin sim-1d` and `cardiotwin bench sim` commands.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::network::read_openbf_yaml;
+use super::output::{Summary, write_cycle_csvs, write_summary};
+use super::simulation::{RunOptions, run_periodic};
+use super::solver::{Network, TimeStep};
+use super::vessel::TubeLaw;
+
+/// Default grid spacing, cm (the paper's 0.1 cm).
+pub const DEFAULT_DX_CM: f64 = 0.1;
+/// Default Courant number when neither the file nor the command line sets one.
+pub const DEFAULT_COURANT: f64 = 0.9;
+
+/// Arguments of `sim-1d`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Sim1dArgs {
+    /// openBF YAML network file (SI units); its inlet .dat is read from beside it.
+    #[arg(long)]
+    pub network: PathBuf,
+    /// Grid spacing, cm (each vessel gets the largest uniform spacing ≤ this).
+    #[arg(long, default_value_t = DEFAULT_DX_CM)]
+    pub dx: f64,
+    /// CFL-adaptive time step with this Courant number (default: the file's Ccfl, else 0.9).
+    #[arg(long, conflicts_with = "dt")]
+    pub courant: Option<f64>,
+    /// Fixed time step, s (an error if it violates CFL).
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// Most cardiac cycles to run.
+    #[arg(long, default_value_t = 50)]
+    pub cycles_max: usize,
+    /// Periodicity tolerance: max over vessels of the RMS change of midpoint pressure
+    /// between consecutive cycles, mmHg.
+    #[arg(long, default_value_t = 0.01)]
+    pub tolerance_mmhg: f64,
+    /// Output directory (created): <vessel label>.csv per vessel and summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also print the summary JSON to stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `sim-1d`.
+pub fn run_sim1d(args: &Sim1dArgs) -> anyhow::Result<()> {
+    let spec = read_openbf_yaml(&args.network)?;
+    let time_step = match (args.dt, args.courant) {
+        (Some(dt), _) => TimeStep::Fixed(dt),
+        (None, Some(c)) => TimeStep::Cfl { courant: c },
+        (None, None) => TimeStep::Cfl {
+            courant: spec.courant.unwrap_or(DEFAULT_COURANT),
+        },
+    };
+    let mut net = Network::from_spec(&spec, args.dx)?;
+    let opts = RunOptions {
+        time_step,
+        cycles_max: args.cycles_max,
+        tolerance_mmhg: args.tolerance_mmhg,
+        ..RunOptions::default()
+    };
+    let bar = indicatif::ProgressBar::new(args.cycles_max as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] cycle {pos}/{len} {msg} ({elapsed})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(spec.name.clone());
+    let report = run_periodic(&mut net, &opts, |c, rms| {
+        bar.set_position(c as u64);
+        if let Some(r) = rms {
+            bar.set_message(format!("ΔP_rms {r:.3e} mmHg"));
+        }
+    })?;
+    bar.finish_and_clear();
+    let ts = match time_step {
+        TimeStep::Fixed(dt) => format!("fixed {dt}"),
+        TimeStep::Cfl { courant } => format!("cfl {courant}"),
+    };
+    let summary = Summary::new(
+        &spec.name,
+        &report,
+        args.tolerance_mmhg,
+        args.dx,
+        ts,
+        net.period(),
+        net.vessels.len(),
+    );
+    write_cycle_csvs(&args.out, &report.last_cycle)?;
+    write_summary(&args.out.join("summary.json"), &summary)?;
+    if !report.converged {
+        eprintln!(
+            "warning: {} not periodic to {} mmHg after {} cycles (last change {:?} mmHg)",
+            spec.name,
+            args.tolerance_mmhg,
+            report.cycles,
+            report.rms_history.last()
+        );
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).context("summary JSON")?
+        );
+    }
+    Ok(())
+}
+
+/// `bench` command: what to measure.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// What to benchmark.
+    #[command(subcommand)]
+    pub target: BenchTarget,
+}
+
+/// Benchmark targets.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum BenchTarget {
+    /// 1D solver: vessel-kernel node updates per second and ADAN56 seconds per cycle (JSON on stdout).
+    Sim(BenchSimArgs),
+}
+
+/// Arguments of `bench sim`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchSimArgs {
+    /// Network to time (default: the ADAN56 benchmark shipped in host/data).
+    #[arg(long)]
+    pub network: Option<PathBuf>,
+    /// Grid spacing, cm.
+    #[arg(long, default_value_t = DEFAULT_DX_CM)]
+    pub dx: f64,
+    /// Courant number.
+    #[arg(long, default_value_t = DEFAULT_COURANT)]
+    pub courant: f64,
+    /// Cardiac cycles to time.
+    #[arg(long, default_value_t = 3)]
+    pub cycles: usize,
+    /// Nodes of the kernel-benchmark vessel.
+    #[arg(long, default_value_t = 1000)]
+    pub kernel_nodes: usize,
+    /// Time steps of the kernel benchmark.
+    #[arg(long, default_value_t = 20000)]
+    pub kernel_steps: u64,
+}
+
+#[derive(Serialize)]
+struct BenchOutput {
+    kernel: Vec<super::bench::KernelBench>,
+    network: super::bench::NetworkBench,
+}
+
+/// Runs `bench sim` and prints JSON.
+pub fn run_bench(args: &BenchArgs) -> anyhow::Result<()> {
+    let BenchTarget::Sim(a) = &args.target;
+    let path = a.network.clone().unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/boileau2015/adan56/adan56.yaml")
+    });
+    let spec = read_openbf_yaml(&path)?;
+    let olufsen = TubeLaw::Olufsen {
+        k1: 2e7,
+        k2: -22.53,
+        k3: 8.65e5,
+    };
+    let mut kernel = Vec::new();
+    for (law, tapered) in [
+        (TubeLaw::Benchmark, false),
+        (TubeLaw::Benchmark, true),
+        (olufsen, true),
+    ] {
+        kernel.push(super::bench::kernel(
+            law,
+            tapered,
+            a.kernel_nodes.max(5),
+            a.kernel_steps,
+        )?);
+    }
+    let network = super::bench::network(&spec, a.dx, a.courant, a.cycles.max(1))?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&BenchOutput { kernel, network }).context("bench JSON")?
+    );
+    Ok(())
+}

@@ -8,6 +8,8 @@
 
 /// The 55-artery tree and its 3D geometry (data in `host/data/network55/`).
 pub mod anatomy;
+/// Simulation datasets: generation, manifest, shards, info, merge, plots.
+pub mod dataset;
 pub mod preprocess_cmd;
 pub mod signal_io;
 pub mod sim;

@@ -21,6 +21,9 @@ enum Command {
     Sim1d(cardiotwin::sim::cli::Sim1dArgs),
     /// Throughput benchmarks (JSON on stdout).
     Bench(cardiotwin::sim::cli::BenchArgs),
+    /// Simulation datasets: generate, info, plot, merge.
+    #[command(subcommand)]
+    Dataset(cardiotwin::dataset::cli::DatasetCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -29,6 +32,7 @@ fn main() -> std::process::ExitCode {
         Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),
         Command::Sim1d(args) => cardiotwin::sim::cli::run_sim1d(&args),
         Command::Bench(args) => cardiotwin::sim::cli::run_bench(&args),
+        Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,173 @@
+//! `cardiotwin dataset generate | info | plot | merge`.
+
+use super::generate::{GenerateOptions, generate};
+use super::manifest::Job;
+use super::simulator::{Simulator, ToyCirculation};
+use anyhow::{Result, bail};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// `cardiotwin dataset …`.
+#[derive(clap::Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Simulate N samples of the prior into sharded .npy files (resumable: rerun the
+    /// same command after an interruption).
+    Generate(GenerateArgs),
+    /// Counts, failures, prior and biomarker ranges, disk size; verifies every checksum.
+    Info {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Example signals and biomarker histograms as a PNG.
+    Plot {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Merge datasets made by the jobs of a job array into a new directory.
+    Merge {
+        /// Input directories.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Output directory (must not hold a dataset).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Arguments of `dataset generate`.
+#[derive(clap::Args, Debug)]
+pub struct GenerateArgs {
+    /// Simulations in the whole dataset.
+    #[arg(long)]
+    pub n: u64,
+    /// Prior seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulation preset: `toy` (a closed-form circulation for testing the dataset
+    /// machinery); `quick`, `fast`, `paper` (the closed-loop 0D-1D simulator).
+    #[arg(long)]
+    pub preset: String,
+    /// Dataset directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// This job's part of a job array, K/M (0-based K): shards i with i % M == K.
+    #[arg(long, value_parser = parse_job, default_value = "0/1")]
+    pub shard: Job,
+    /// Simulations per shard file.
+    #[arg(long, default_value_t = 256)]
+    pub shard_size: u64,
+    /// Seconds between log lines when stderr is not a terminal.
+    #[arg(long, default_value_t = 10.0)]
+    pub log_every: f64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_job(s: &str) -> Result<Job, String> {
+    let (k, m) = s
+        .split_once('/')
+        .ok_or_else(|| format!("'{s}' is not K/M"))?;
+    let index = k
+        .parse::<u64>()
+        .map_err(|_| format!("'{k}' in --shard is not a number"))?;
+    let count = m
+        .parse::<u64>()
+        .map_err(|_| format!("'{m}' in --shard is not a number"))?;
+    if count == 0 || index >= count {
+        return Err(format!("--shard {s}: need 0 <= K < M"));
+    }
+    Ok(Job { index, count })
+}
+
+/// The simulator behind a preset name.
+pub fn simulator_for(preset: &str) -> Result<Box<dyn Simulator>> {
+    match preset {
+        "toy" => Ok(Box::new(ToyCirculation)),
+        "quick" | "fast" | "paper" => bail!(
+            "preset '{preset}' runs the closed-loop 0D-1D simulator, which is not wired into datasets yet \
+             (issue #4); use --preset toy to exercise the dataset pipeline"
+        ),
+        other => bail!("unknown preset '{other}' (use toy, quick, fast or paper)"),
+    }
+}
+
+/// Runs a dataset command.
+pub fn run(cmd: &DatasetCommand) -> Result<()> {
+    match cmd {
+        DatasetCommand::Generate(a) => {
+            let sim = simulator_for(&a.preset)?;
+            let opts = GenerateOptions {
+                n: a.n,
+                seed: a.seed,
+                preset: a.preset.clone(),
+                out: a.out.clone(),
+                jobs: a.jobs,
+                job: a.shard,
+                shard_size: a.shard_size,
+                log_every: Duration::from_secs_f64(a.log_every.max(0.1)),
+            };
+            let s = generate(&opts, sim.as_ref())?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                let failed: u64 = s.failed_by_kind.values().sum();
+                println!(
+                    "{}: {} simulations ({} ok, {failed} failed){}; this run: {} in {:.1} s ({:.2}/s), {} shards resumed, {} redone",
+                    a.out.display(),
+                    s.done,
+                    s.ok,
+                    if s.complete { "" } else { ", INCOMPLETE" },
+                    s.simulated_now,
+                    s.seconds,
+                    s.sims_per_second,
+                    s.shards_resumed,
+                    s.shards_redone
+                );
+                for (k, v) in &s.failed_by_kind {
+                    println!("  failed {k}: {v}");
+                }
+            }
+        }
+        DatasetCommand::Info { dir, json } => {
+            let i = super::info::info(dir)?;
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&i)?);
+            } else {
+                super::info::print(&i);
+            }
+        }
+        DatasetCommand::Plot { dir, out } => {
+            super::plot::plot(dir, out)?;
+            println!("wrote {}", out.display());
+        }
+        DatasetCommand::Merge { inputs, out, json } => {
+            let s = super::merge::merge(inputs, out)?;
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                println!(
+                    "{}: {} shards of {} ({} simulations){}",
+                    out.display(),
+                    s.shards,
+                    s.total_shards,
+                    s.simulations,
+                    if s.complete { "" } else { ", incomplete" }
+                );
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,20 @@
+//! Simulation datasets (`../shared/DESIGN.md`, File formats): a directory with
+//! `manifest.json` and shards of `.npy` arrays that NumPy and the trainer both read.
+//!
+//! - [`prior`]: the uniform prior, sampled from (seed, index).
+//! - [`simulator`]: the simulator interface, channel and biomarker order, the toy model.
+//! - [`npy`]: the `.npy` reader/writer.
+//! - [`manifest`], [`store`]: the manifest, shard files, atomic writes, checksums.
+//! - [`generate`]: parallel, resumable generation; [`info`], [`merge`], [`plot`].
+//! - [`cli`]: `cardiotwin dataset …`.
+
+pub mod cli;
+pub mod generate;
+pub mod info;
+pub mod manifest;
+pub mod merge;
+pub mod npy;
+pub mod plot;
+pub mod prior;
+pub mod simulator;
+pub mod store;

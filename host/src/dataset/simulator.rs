@@ -1,0 +1,250 @@
+//! What a dataset is made of: a simulator that maps the 7 prior parameters to the 5
+//! recorded signal channels (250 Hz, 10.24 s) and the 13 biomarkers of DESIGN.md.
+
+use std::f64::consts::PI;
+
+/// Signal channels, in the order of `signals.npy`'s second axis.
+pub const CHANNELS: [&str; 5] = ["apw", "ppg", "bcg_hf", "bcg_lat", "bcg_dv"];
+/// Units of the channels.
+pub const CHANNEL_UNITS: [&str; 5] = ["mmHg", "mL", "cm/s", "cm/s", "cm/s"];
+/// Recording rate, Hz.
+pub const SIGNAL_RATE_HZ: u32 = 250;
+/// Samples per channel (10.24 s).
+pub const SIGNAL_SAMPLES: usize = 2560;
+/// The 13 biomarkers (key, unit), in the order of `biomarkers.npy`'s columns.
+pub const BIOMARKERS: [(&str, &str); 13] = [
+    ("lv_ees", "mmHg/mL"),
+    ("co", "L/min"),
+    ("hr", "bpm"),
+    ("map", "mmHg"),
+    ("cvp", "mmHg"),
+    ("mpap", "mmHg"),
+    ("pcwp", "mmHg"),
+    ("svr", "dyn s cm^-5"),
+    ("pvr", "dyn s cm^-5"),
+    ("lv_ef", "%"),
+    ("rv_ef", "%"),
+    ("lv_edv", "mL"),
+    ("lv_esv", "mL"),
+];
+
+/// One successful simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// `CHANNELS.len() × SIGNAL_SAMPLES` values, channel-major.
+    pub signals: Vec<f32>,
+    /// The 13 biomarkers, `BIOMARKERS` order and units.
+    pub biomarkers: [f64; 13],
+}
+
+/// Why a simulation produced no usable record (kept in the dataset with its status).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    /// Short machine-readable kind (e.g. `numerical`, `non_physiological`, `panic`).
+    pub kind: String,
+    /// Human-readable detail.
+    pub message: String,
+}
+
+/// A parameter → (signals, biomarkers) map.
+pub trait Simulator: Sync {
+    /// Name and version, recorded in the manifest (datasets only merge when equal).
+    fn version(&self) -> String;
+    /// Runs one simulation for `theta` (prior order).
+    fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure>;
+}
+
+/// Checks a simulation's output shape and finiteness: a record either is complete
+/// and finite or becomes a failure, never a silent garbage row.
+pub fn check_output(sim: &Simulation) -> Result<(), Failure> {
+    if sim.signals.len() != CHANNELS.len() * SIGNAL_SAMPLES {
+        return Err(Failure {
+            kind: "bad_shape".into(),
+            message: format!(
+                "simulator returned {} signal values, expected {}",
+                sim.signals.len(),
+                CHANNELS.len() * SIGNAL_SAMPLES
+            ),
+        });
+    }
+    if let Some(i) = sim.signals.iter().position(|v| !v.is_finite()) {
+        return Err(Failure {
+            kind: "non_finite".into(),
+            message: format!(
+                "channel {} sample {} is not finite",
+                CHANNELS[i / SIGNAL_SAMPLES],
+                i % SIGNAL_SAMPLES
+            ),
+        });
+    }
+    if let Some(k) = sim.biomarkers.iter().position(|v| !v.is_finite()) {
+        return Err(Failure {
+            kind: "non_finite".into(),
+            message: format!("biomarker {} is not finite", BIOMARKERS[k].0),
+        });
+    }
+    Ok(())
+}
+
+/// A small closed-form circulation used to exercise the dataset machinery (sharding,
+/// resume, merge, readers) in tests and demos, at ~1 ms per record. **Not the paper's
+/// simulator**: a time-varying-elastance LV ejecting through a valve into a
+/// three-element Windkessel (R1 = 0.05·R, R2 = r2_scale·R, C = c_scale·C0), integrated
+/// with RK4 at 0.5 ms; PPG is the Windkessel volume, BCG components are scaled flow
+/// derivatives. Parameters `k1..k3` set a pulse-wave delay of the APW. It fails, by
+/// design, for hr > 145 bpm with c_scale < 0.6 (kind `non_physiological`), so the
+/// failure path is exercised deterministically.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ToyCirculation;
+
+impl Simulator for ToyCirculation {
+    fn version(&self) -> String {
+        "toy-circulation 1".into()
+    }
+
+    fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure> {
+        let [hr, k1, k2, k3, ees, r2s, cs] = match theta {
+            &[a, b, c, d, e, f, g] => [a, b, c, d, e, f, g],
+            _ => {
+                return Err(Failure {
+                    kind: "bad_input".into(),
+                    message: format!("expected 7 parameters, got {}", theta.len()),
+                });
+            }
+        };
+        if hr > 145.0 && cs < 0.6 {
+            return Err(Failure {
+                kind: "non_physiological".into(),
+                message: format!(
+                    "toy model: hr {hr:.1} bpm with c_scale {cs:.3} (designed failure region)"
+                ),
+            });
+        }
+        let period = 60.0 / hr;
+        let (r_tot, c0) = (1.0, 1.5); // mmHg·s/mL, mL/mmHg
+        let (r1, r2, c) = (0.05 * r_tot, r2s * r_tot, cs * c0);
+        let (v0, e_min) = (10.0, 0.08); // mL, mmHg/mL
+        let (p_ven, v_fill) = (5.0, 130.0); // mmHg, mL: LA side of the toy
+        let r_mitral = 0.01;
+        let ts = 0.3 * period.sqrt(); // systolic duration (Bazett-like)
+        let elastance = |t: f64| {
+            let ph = t.rem_euclid(period);
+            let act = if ph < ts {
+                (PI * ph / ts).sin().powi(2)
+            } else {
+                0.0
+            };
+            e_min + (ees - e_min) * act
+        };
+        // State: LV volume and Windkessel pressure; returns (dV/dt, dPc/dt, aortic flow).
+        let deriv = |t: f64, v: f64, pc: f64| {
+            let plv = elastance(t) * (v - v0);
+            let q_ao = (plv - pc).max(0.0) / r1; // aortic valve: forward flow only
+            let q_mv = ((p_ven - plv) / r_mitral)
+                .max(0.0)
+                .min((v_fill - v).max(0.0) * 50.0);
+            (q_mv - q_ao, (q_ao - (pc - p_ven) / r2) / c, q_ao)
+        };
+        let dt = 5e-4;
+        let settle = (8.0 * period / dt).ceil() as usize;
+        let record_every = (1.0 / (SIGNAL_RATE_HZ as f64 * dt)).round() as usize; // 8
+        let total = settle + SIGNAL_SAMPLES * record_every;
+        let (mut v, mut pc) = (100.0, 80.0);
+        let mut t = 0.0;
+        // Pulse-wave delay from the wall law at r0 = 0.2 cm (stiffer → shorter delay).
+        let eh_r0 = k1 * (k2 * 0.2).exp() + k3;
+        let c_wave = (2.0 / 3.0 * eh_r0 / 1.06).sqrt(); // cm/s
+        let delay = ((70.0 / c_wave) / dt).round() as usize;
+        let mut p_hist = vec![80.0; delay + 1];
+        let mut q_prev = 0.0;
+        let mut signals = vec![0.0f32; CHANNELS.len() * SIGNAL_SAMPLES];
+        let (mut v_max, mut v_min) = (f64::MIN, f64::MAX);
+        let (mut sum_p, mut sum_q, mut n_rec) = (0.0, 0.0, 0usize);
+        for step in 0..total {
+            let (a1, b1, _) = deriv(t, v, pc);
+            let (a2, b2, _) = deriv(t + dt / 2.0, v + dt / 2.0 * a1, pc + dt / 2.0 * b1);
+            let (a3, b3, _) = deriv(t + dt / 2.0, v + dt / 2.0 * a2, pc + dt / 2.0 * b2);
+            let (a4, b4, _) = deriv(t + dt, v + dt * a3, pc + dt * b3);
+            v += dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+            pc += dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4);
+            t += dt;
+            let (_, _, q) = deriv(t, v, pc);
+            let p_root = pc + r1 * q;
+            p_hist[step % (delay + 1)] = p_root;
+            if step >= settle {
+                v_max = v_max.max(v);
+                v_min = v_min.min(v);
+                sum_p += p_root;
+                sum_q += q;
+                n_rec += 1;
+                let k = step - settle;
+                if k.is_multiple_of(record_every) {
+                    let i = k / record_every;
+                    let dq = (q - q_prev) / dt;
+                    let delayed = p_hist[(step + 1) % (delay + 1)];
+                    signals[i] = delayed as f32;
+                    signals[SIGNAL_SAMPLES + i] = (c * (pc - p_ven)) as f32;
+                    signals[2 * SIGNAL_SAMPLES + i] = (-1e-4 * dq) as f32;
+                    signals[3 * SIGNAL_SAMPLES + i] = (2e-5 * dq) as f32;
+                    signals[4 * SIGNAL_SAMPLES + i] = (-3e-5 * dq) as f32;
+                }
+            }
+            q_prev = q;
+        }
+        let map = sum_p / n_rec as f64;
+        let co = sum_q / n_rec as f64 * 60.0 / 1000.0; // L/min
+        let ef = 100.0 * (v_max - v_min) / v_max;
+        let cvp = p_ven - 2.0;
+        let sim = Simulation {
+            signals,
+            biomarkers: [
+                ees,
+                co,
+                hr,
+                map,
+                cvp,
+                15.0 + 2.0 / cs,
+                p_ven + 3.0,
+                80.0 * (map - cvp) / co,
+                80.0 * (15.0 + 2.0 / cs - p_ven - 3.0) / co,
+                ef,
+                ef - 5.0,
+                v_max,
+                v_min,
+            ],
+        };
+        check_output(&sim)?;
+        Ok(sim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::prior::Prior;
+
+    #[test]
+    fn toy_records_are_finite_deterministic_and_respond_to_parameters() {
+        let p = Prior::paper();
+        let s = ToyCirculation;
+        let a = s.simulate(&p.sample(1, 0)).unwrap();
+        assert_eq!(a, s.simulate(&p.sample(1, 0)).unwrap());
+        let mut theta = p.sample(1, 0);
+        theta[4] = 4.5; // stronger LV
+        let b = s.simulate(&theta).unwrap();
+        theta[4] = 0.6;
+        let w = s.simulate(&theta).unwrap();
+        assert!(b.biomarkers[9] > w.biomarkers[9], "EF must rise with Ees");
+        assert!(a.biomarkers.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn designed_failures_are_failures() {
+        let s = ToyCirculation;
+        let e = s
+            .simulate(&[148.0, 2e6, -10.0, 2e5, 2.0, 1.0, 0.55])
+            .unwrap_err();
+        assert_eq!(e.kind, "non_physiological");
+        assert_eq!(s.simulate(&[1.0]).unwrap_err().kind, "bad_input");
+    }
+}

@@ -8,6 +8,10 @@
 
 /// The 55-artery tree and its 3D geometry (data in `host/data/network55/`).
 pub mod anatomy;
+/// 0D heart, pulmonary and venous circulation (paper §II.B) for the closed loop.
+pub mod circulation;
+/// The closed-loop 0D-1D simulator: signals and biomarkers.
+pub mod closedloop;
 /// Simulation datasets: generation, manifest, shards, info, merge, plots.
 pub mod dataset;
 pub mod preprocess_cmd;

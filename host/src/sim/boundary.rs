@@ -64,7 +64,7 @@ pub enum InletValue {
 /// Called once per time step, before the interior update, with the 1D characteristic
 /// at `t_new`; the model advances itself from `t_new − dt` to `t_new` and returns what
 /// it imposes.
-pub trait InletCoupling: Send {
+pub trait InletCoupling: std::any::Any + Send {
     /// Advances the 0D model to `t_new` and returns the inlet value.
     fn couple(
         &mut self,

@@ -273,6 +273,19 @@ impl Network {
         Ok(dt)
     }
 
+    /// The inlet model, if it is a `T` (e.g. the closed loop reaching its heart between
+    /// steps to exchange venous return and outflow pressures).
+    pub fn inlet_mut<T: InletCoupling>(&mut self) -> Option<&mut T> {
+        let any: &mut dyn std::any::Any = self.inlet.as_mut();
+        any.downcast_mut::<T>()
+    }
+
+    /// The inlet model, if it is a `T`.
+    pub fn inlet_ref<T: InletCoupling>(&self) -> Option<&T> {
+        let any: &dyn std::any::Any = self.inlet.as_ref();
+        any.downcast_ref::<T>()
+    }
+
     /// Full check of the state (NaN, A ≤ 0, exploding), as a typed error.
     pub fn check_state(&self) -> SimResult<()> {
         for v in &self.vessels {

@@ -1,0 +1,239 @@
+//! Liang cosine activation drivers e_v(t) (ventricles) and e_a(t) (atria).
+//!
+//! Shapes (Liang et al. 2009; `heart_parameters.toml` Set A), with tm = t mod RR and the
+//! ventricular contraction starting at tm = 0:
+//! - e_v = ½(1 − cos(π tm/T_vc)) on [0, T_vc], ½(1 + cos(π (tm − T_vc)/T_vr)) on
+//!   (T_vc, T_vc + T_vr], 0 after;
+//! - e_a = ½(1 − cos(π u/T_ac)) on [0, T_ac], ½(1 + cos(π (u − T_ac)/T_ar)) on
+//!   (T_ac, T_ac + T_ar], 0 after, with u = (tm − t_ac) mod RR (the source's piecewise form
+//!   with the relaxation wrapping into the next beat).
+//!
+//! RR scaling ("bazett_sqrt_rr"): every duration, and the lead of the atrial onset before
+//! the next ventricular onset, scales with s = sqrt(RR / RR_ref). This is Bazett's QT
+//! law (Bazett, Heart 7:353, 1920: QT ∝ sqrt(RR)) applied to the electromechanical
+//! systole, which tracks QT. Against Weissler's QS2 = 546 − 2.1·HR ms (Weissler et al.,
+//! Circulation 37:149, 1968) the resulting T_vc + T_vr is 402 vs 388 ms at 75 bpm,
+//! 551 vs 462 ms at 40 bpm and 285 vs 231 ms at 150 bpm: systole shortens with RR,
+//! diastole more, as observed; the rule never lets systole fill the beat (it needs
+//! RR > (T_vc + T_vr)²/RR_ref, 0.20 s here). The reference durations are Set A's at
+//! RR_ref = 1 s.
+
+use std::f64::consts::PI;
+
+use super::error::{CircResult, CirculationError};
+
+/// Driver durations at the reference RR (all in s) and the scaling reference.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActivationTiming {
+    /// Ventricular contraction duration at RR_ref.
+    pub t_vc: f64,
+    /// Ventricular relaxation duration at RR_ref.
+    pub t_vr: f64,
+    /// Lead of the atrial contraction onset before the next ventricular onset, at RR_ref.
+    pub atrial_lead: f64,
+    /// Atrial contraction duration at RR_ref.
+    pub t_ac: f64,
+    /// Atrial relaxation duration at RR_ref.
+    pub t_ar: f64,
+    /// Reference RR interval, s.
+    pub rr_ref: f64,
+}
+
+impl ActivationTiming {
+    /// From the source's absolute times at its period `t_s` (onsets t_ac, t_ar; durations
+    /// T_vc, T_vr, T_ac, T_ar), scaled by sqrt(RR/`rr_ref`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_source(
+        t_vc: f64,
+        t_vr: f64,
+        t_ac_onset: f64,
+        t_ac: f64,
+        t_ar_onset: f64,
+        t_ar: f64,
+        t_s: f64,
+        rr_ref: f64,
+    ) -> Result<Self, String> {
+        // The source states t_ar = t_ac + T_ac; a file that breaks it is not Set A.
+        if (t_ar_onset - (t_ac_onset + t_ac)).abs() > 1e-9 * t_s {
+            return Err(format!(
+                "t_ar ({t_ar_onset}) must equal t_ac + T_ac ({})",
+                t_ac_onset + t_ac
+            ));
+        }
+        if t_ac_onset >= t_s || t_vc + t_vr >= t_s || t_ac + t_ar >= t_s {
+            return Err("durations must fit in the source period T_s".into());
+        }
+        let scale = (rr_ref / t_s).sqrt();
+        Ok(Self {
+            t_vc: t_vc * scale,
+            t_vr: t_vr * scale,
+            atrial_lead: (t_s - t_ac_onset) * scale,
+            t_ac: t_ac * scale,
+            t_ar: t_ar * scale,
+            rr_ref,
+        })
+    }
+}
+
+/// The drivers at one heart rate (durations already scaled).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Activation {
+    /// RR interval (cardiac period), s.
+    pub rr: f64,
+    /// Ventricular contraction duration, s (e_v peaks at tm = t_vc: end-systole).
+    pub t_vc: f64,
+    /// Ventricular relaxation duration, s.
+    pub t_vr: f64,
+    /// Atrial contraction onset within the beat, s.
+    pub t_ac_onset: f64,
+    /// Atrial contraction duration, s.
+    pub t_ac: f64,
+    /// Atrial relaxation duration, s.
+    pub t_ar: f64,
+}
+
+/// The heart-rate range the timing rule is documented for (the prior's 40–150 bpm, with
+/// a margin).
+pub const HR_RANGE_BPM: (f64, f64) = (30.0, 200.0);
+
+impl Activation {
+    /// The drivers at `hr_bpm`.
+    pub fn new(timing: &ActivationTiming, hr_bpm: f64) -> CircResult<Self> {
+        if !(HR_RANGE_BPM.0..=HR_RANGE_BPM.1).contains(&hr_bpm) {
+            return Err(CirculationError::Setting(format!(
+                "heart rate {hr_bpm} bpm outside {:?}",
+                HR_RANGE_BPM
+            )));
+        }
+        let rr = 60.0 / hr_bpm;
+        let s = (rr / timing.rr_ref).sqrt();
+        let a = Self {
+            rr,
+            t_vc: timing.t_vc * s,
+            t_vr: timing.t_vr * s,
+            t_ac_onset: rr - timing.atrial_lead * s,
+            t_ac: timing.t_ac * s,
+            t_ar: timing.t_ar * s,
+        };
+        if a.t_vc + a.t_vr >= rr || a.t_ac + a.t_ar >= rr || a.t_ac_onset <= a.t_vc {
+            return Err(CirculationError::Setting(format!(
+                "driver timing does not fit RR = {rr:.4} s: {a:?}"
+            )));
+        }
+        Ok(a)
+    }
+
+    /// Time within the beat, [0, RR).
+    #[inline]
+    pub fn phase(&self, t: f64) -> f64 {
+        t.rem_euclid(self.rr)
+    }
+
+    /// Ventricular driver e_v(t) ∈ [0, 1].
+    #[inline]
+    pub fn ventricular(&self, t: f64) -> f64 {
+        let tm = self.phase(t);
+        if tm <= self.t_vc {
+            0.5 * (1.0 - (PI * tm / self.t_vc).cos())
+        } else if tm <= self.t_vc + self.t_vr {
+            0.5 * (1.0 + (PI * (tm - self.t_vc) / self.t_vr).cos())
+        } else {
+            0.0
+        }
+    }
+
+    /// Atrial driver e_a(t) ∈ [0, 1].
+    #[inline]
+    pub fn atrial(&self, t: f64) -> f64 {
+        let u = (t - self.t_ac_onset).rem_euclid(self.rr);
+        if u <= self.t_ac {
+            0.5 * (1.0 - (PI * u / self.t_ac).cos())
+        } else if u <= self.t_ac + self.t_ar {
+            0.5 * (1.0 + (PI * (u - self.t_ac) / self.t_ar).cos())
+        } else {
+            0.0
+        }
+    }
+
+    /// Time of the atrial activation peak within the beat, s.
+    pub fn atrial_peak(&self) -> f64 {
+        self.t_ac_onset + self.t_ac
+    }
+
+    /// Times within the beat where a driver's second derivative jumps (for step control
+    /// and for tests that need smooth windows).
+    pub fn breakpoints(&self) -> [f64; 5] {
+        let wrap = |x: f64| x.rem_euclid(self.rr);
+        [
+            0.0,
+            self.t_vc,
+            self.t_vc + self.t_vr,
+            self.t_ac_onset,
+            wrap(self.t_ac_onset + self.t_ac + self.t_ar),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::circulation::params::CirculationParams;
+
+    fn act(hr: f64) -> Activation {
+        Activation::new(&CirculationParams::baseline().timing, hr).expect("valid hr")
+    }
+
+    #[test]
+    fn reference_rr_reproduces_source() {
+        let a = act(60.0);
+        assert!((a.t_vc - 0.30).abs() < 1e-12 && (a.t_vr - 0.15).abs() < 1e-12);
+        assert!((a.t_ac_onset - 0.80).abs() < 1e-12 && (a.atrial_peak() - 0.97).abs() < 1e-12);
+    }
+
+    #[test]
+    fn timing_at_40_75_150() {
+        let mut prev_systole = f64::INFINITY;
+        for hr in [40.0, 75.0, 150.0] {
+            let a = act(hr);
+            let systole = a.t_vc + a.t_vr;
+            assert!(systole < a.rr, "hr {hr}: systole {systole} >= RR {}", a.rr);
+            assert!(systole < prev_systole, "systole shortens with HR");
+            // Diastole (RR minus systole) shortens faster than systole.
+            let sys_frac = systole / a.rr;
+            assert!(
+                sys_frac > 0.3 && sys_frac < 0.75,
+                "hr {hr}: systolic fraction {sys_frac}"
+            );
+            // Atria contract during ventricular diastole and peak before the next onset.
+            assert!(a.t_ac_onset > a.t_vc, "hr {hr}");
+            assert!(a.atrial_peak() < a.rr, "hr {hr}");
+            prev_systole = systole;
+        }
+        let (a40, a150) = (act(40.0), act(150.0));
+        assert!((a40.rr - a40.t_vc - a40.t_vr) / (a150.rr - a150.t_vc - a150.t_vr) > 3.0);
+    }
+
+    #[test]
+    fn driver_shapes() {
+        let a = act(75.0);
+        assert!(a.ventricular(0.0).abs() < 1e-15);
+        assert!((a.ventricular(a.t_vc) - 1.0).abs() < 1e-15);
+        assert_eq!(a.ventricular(a.t_vc + a.t_vr + 1e-6), 0.0);
+        assert!((a.atrial(a.atrial_peak()) - 1.0).abs() < 1e-12);
+        // Periodic, and atrial relaxation wraps into the next beat.
+        assert!((a.ventricular(0.1) - a.ventricular(0.1 + 3.0 * a.rr)).abs() < 1e-12);
+        assert!(a.atrial(0.02) > 0.0);
+        for k in 0..1000 {
+            let t = k as f64 * a.rr / 1000.0;
+            let (ev, ea) = (a.ventricular(t), a.atrial(t));
+            assert!((0.0..=1.0).contains(&ev) && (0.0..=1.0).contains(&ea));
+        }
+    }
+
+    #[test]
+    fn out_of_range_hr_is_an_error() {
+        let timing = CirculationParams::baseline().timing;
+        assert!(Activation::new(&timing, 10.0).is_err());
+        assert!(Activation::new(&timing, f64::NAN).is_err());
+    }
+}

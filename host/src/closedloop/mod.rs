@@ -1,0 +1,13 @@
+//! The paper's whole-body simulator: 0D heart, pulmonary and venous circulation
+//! (`crate::circulation`) closed around the 55-artery 1D tree (`crate::sim`,
+//! `crate::anatomy`), with the wearable signals and the 13 biomarkers.
+//!
+//! - [`preset`]: `quick`, `fast`, `paper`.
+//! - [`model`]: the coupled model, one step, the observables (APW, PPG, BCG).
+//! - [`run`]: periodic steady state, recording, biomarkers.
+//! - [`simulator`]: the dataset [`Simulator`](crate::dataset::simulator::Simulator).
+
+pub mod model;
+pub mod preset;
+pub mod run;
+pub mod simulator;

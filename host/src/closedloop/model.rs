@@ -1,0 +1,337 @@
+//! The closed loop: the 0D circulation drives the 55-artery 1D tree through the aortic
+//! valve (Riemann invariants at the inlet, `crate::circulation::coupling`), every
+//! terminal Windkessel drains into the upper- or lower-body venous chain, and the
+//! venous pressures are the Windkessels' outflow pressures.
+//!
+//! Exchange per step (explicit, on the 1D time step): the Windkessel outflows at t are
+//! handed to the 0D model, the network steps (advancing the heart inside the inlet
+//! coupling), then the new capillary pressures become the Windkessels' `p_out`.
+
+use super::preset::Preset;
+use crate::anatomy::tree::{NetworkSettings, WallLaw};
+use crate::anatomy::{ArterialTree, BodyRegion, Geometry};
+use crate::circulation::loop0d::{Circulation0d, Pressures, StateIndex};
+use crate::circulation::params::CirculationParams;
+use crate::sim::solver::Network;
+use crate::sim::vessel::Blood;
+use anyhow::{Context, Result, bail};
+
+/// dyn/cm² per mmHg.
+pub const MMHG: f64 = 1333.22;
+/// Body mass in the BCG formula, g (a 70 kg adult).
+pub const BODY_MASS_G: f64 = 70_000.0;
+/// Vessel whose midpoint pressure is the APW.
+pub const APW_VESSEL: &str = "R. radius";
+/// Terminal whose Windkessel volume is the PPG.
+pub const PPG_TERMINAL: &str = "R. ulnar II";
+
+/// The 7 sampled parameters (DESIGN.md prior order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Theta {
+    /// Heart rate, bpm.
+    pub hr: f64,
+    /// Wall law k1, g·s⁻²·cm⁻¹.
+    pub k1: f64,
+    /// Wall law k2, 1/cm.
+    pub k2: f64,
+    /// Wall law k3, g·s⁻²·cm⁻¹.
+    pub k3: f64,
+    /// LV free-wall end-systolic elastance, mmHg/mL.
+    pub lv_ees: f64,
+    /// Factor on every terminal R2.
+    pub r2_scale: f64,
+    /// Factor on every terminal C.
+    pub c_scale: f64,
+}
+
+impl Theta {
+    /// From a prior-ordered slice.
+    pub fn from_slice(v: &[f64]) -> Result<Self> {
+        match v {
+            &[hr, k1, k2, k3, lv_ees, r2_scale, c_scale] => Ok(Self {
+                hr,
+                k1,
+                k2,
+                k3,
+                lv_ees,
+                r2_scale,
+                c_scale,
+            }),
+            _ => bail!("expected 7 parameters (hr, k1, k2, k3, lv_ees, r2_scale, c_scale), got {}", v.len()),
+        }
+    }
+
+    /// DESIGN.md's `--baseline`: hr 75, Olufsen's wall law, the heart set's nominal LV
+    /// Ees, both scales 1.
+    pub fn baseline() -> Self {
+        let p = CirculationParams::baseline();
+        Self {
+            hr: 75.0,
+            k1: WallLaw::OLUFSEN.k1,
+            k2: WallLaw::OLUFSEN.k2,
+            k3: WallLaw::OLUFSEN.k3,
+            lv_ees: p.lvf.e_es / MMHG,
+            r2_scale: 1.0,
+            c_scale: 1.0,
+        }
+    }
+}
+
+/// What the loop looks like at one instant (boundary units).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Observation {
+    /// Simulated time, s.
+    pub t: f64,
+    /// APW: right radial midpoint pressure, mmHg.
+    pub apw: f64,
+    /// PPG: blood volume in the right ulnar (II) terminal Windkessel, C·Pc, mL.
+    pub ppg: f64,
+    /// Velocity BCG (head–foot, lateral, dorso-ventral), cm/s.
+    pub bcg: [f64; 3],
+    /// Aortic-root (inlet) pressure, mmHg.
+    pub p_root: f64,
+    /// Aortic-valve flow, mL/s.
+    pub q_av: f64,
+    /// LV volume, mL.
+    pub v_lv: f64,
+    /// RV volume, mL.
+    pub v_rv: f64,
+    /// RA pressure, mmHg.
+    pub p_ra: f64,
+    /// PA pressure, mmHg.
+    pub p_pa: f64,
+    /// Pulmonary venous pressure, mmHg.
+    pub p_pu: f64,
+}
+
+/// The coupled model, ready to step.
+pub struct ClosedLoop {
+    net: Network,
+    preset: Preset,
+    upper: Vec<usize>,
+    lower: Vec<usize>,
+    apw_vessel: usize,
+    ppg_wk: usize,
+    // Per vessel: (midpoint x, lever G_j − G_up(j)).
+    levers: Vec<(f64, [f64; 3])>,
+    heart_levers: HeartLevers,
+    bcg_scale: f64,
+    rr: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct HeartLevers {
+    mitral: [f64; 3],
+    tricuspid: [f64; 3],
+    pulmonary_valve: [f64; 3],
+    pulmonary: [f64; 3],
+    pulmonary_veins: [f64; 3],
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+impl ClosedLoop {
+    /// Builds the loop for `theta` with the bundled anatomy and heart parameters.
+    pub fn new(theta: &Theta, preset: &Preset) -> Result<Self> {
+        let tree = ArterialTree::bundled()?;
+        let geometry = Geometry::bundled(&tree)?;
+        let heart_params = CirculationParams::baseline()
+            .with_hr(theta.hr)
+            .with_lv_ees_mmhg_per_ml(theta.lv_ees);
+        let heart = Circulation0d::new_coupled(heart_params).context("0D circulation")?;
+        let (p_sup, p_inf) = heart.venous_outlet_pressures();
+        let blood = Blood { rho: 1.06, mu: 1.06 * NU_CM2_S };
+        let settings = NetworkSettings {
+            wall: WallLaw {
+                k1: theta.k1,
+                k2: theta.k2,
+                k3: theta.k3,
+            },
+            blood,
+            delta: boundary_layer_cm(theta.hr),
+            r2_scale: theta.r2_scale,
+            c_scale: theta.c_scale,
+            p0: 0.0,
+            p_venous: 0.5 * (p_sup + p_inf),
+        };
+        let spec = tree.network(&settings);
+        let mut net = Network::with_inlet(&spec, preset.dx, Box::new(heart)).context("1D network")?;
+        // Start the tree near a diastolic level so the first cycles are short.
+        net.set_uniform_pressure(80.0 * MMHG)?;
+        let (mut upper, mut lower) = (Vec::new(), Vec::new());
+        for (k, w) in net.windkessels.iter().enumerate() {
+            let a = &tree.arteries()[w.vessel];
+            match a.region {
+                BodyRegion::Upper => upper.push(k),
+                _ => lower.push(k),
+            }
+        }
+        let apw_vessel = net.vessel_index(APW_VESSEL).context("APW vessel missing")?;
+        let ppg_vessel = net.vessel_index(PPG_TERMINAL).context("PPG terminal missing")?;
+        let ppg_wk = net
+            .windkessels
+            .iter()
+            .position(|w| w.vessel == ppg_vessel)
+            .context("PPG terminal has no Windkessel")?;
+        let lv = geometry.compartment("lv").context("lv")?;
+        let levers = tree
+            .arteries()
+            .iter()
+            .map(|a| {
+                let g = geometry.vessel(a.index).map_or([0.0; 3], |v| v.centre);
+                let up = match a.parent {
+                    Some(p) => geometry.vessel(p).map_or([0.0; 3], |v| v.centre),
+                    None => lv,
+                };
+                (0.5 * a.length, sub(g, up))
+            })
+            .collect();
+        let c = |k: &str| geometry.compartment(k).unwrap_or([0.0; 3]);
+        let heart_levers = HeartLevers {
+            mitral: sub(c("lv"), c("la")),
+            tricuspid: sub(c("rv"), c("ra")),
+            pulmonary_valve: sub(c("pa"), c("rv")),
+            pulmonary: sub(c("pv"), c("pa")),
+            pulmonary_veins: sub(c("la"), c("pv")),
+        };
+        let mut s = Self {
+            net,
+            preset: *preset,
+            upper,
+            lower,
+            apw_vessel,
+            ppg_wk,
+            levers,
+            heart_levers,
+            bcg_scale: -blood.rho / BODY_MASS_G,
+            rr: 60.0 / theta.hr,
+        };
+        s.exchange_pressures();
+        Ok(s)
+    }
+
+    /// RR interval, s.
+    pub fn rr(&self) -> f64 {
+        self.rr
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.net.time
+    }
+
+    /// Grid nodes of the 1D tree.
+    pub fn nodes(&self) -> usize {
+        self.net.node_count()
+    }
+
+    /// 1D steps taken.
+    pub fn steps(&self) -> u64 {
+        self.net.steps
+    }
+
+    fn heart(&self) -> Result<&Circulation0d> {
+        self.net.inlet_ref::<Circulation0d>().context("the inlet is not the 0D circulation")
+    }
+
+    fn exchange_pressures(&mut self) {
+        let Some(h) = self.net.inlet_ref::<Circulation0d>() else { return };
+        let (p_sup, p_inf) = h.venous_outlet_pressures();
+        for &k in &self.upper {
+            self.net.windkessels[k].p_out = p_sup;
+        }
+        for &k in &self.lower {
+            self.net.windkessels[k].p_out = p_inf;
+        }
+    }
+
+    /// One coupled step; returns dt.
+    pub fn step(&mut self) -> Result<f64> {
+        let q_sup: f64 = self.upper.iter().map(|&k| self.net.windkessels[k].q_out()).sum();
+        let q_inf: f64 = self.lower.iter().map(|&k| self.net.windkessels[k].q_out()).sum();
+        self.net
+            .inlet_mut::<Circulation0d>()
+            .context("the inlet is not the 0D circulation")?
+            .set_terminal_outflows(q_sup, q_inf);
+        let dt = self.net.step(self.preset.time_step)?;
+        self.exchange_pressures();
+        Ok(dt)
+    }
+
+    /// The observables now.
+    pub fn observe(&self) -> Result<Observation> {
+        let h = self.heart()?;
+        let p: Pressures = h.pressures().context("0D pressures")?;
+        let y = h.state();
+        let mut bcg = [0.0f64; 3];
+        for (v, (x_mid, lever)) in self.net.vessels.iter().zip(&self.levers) {
+            let (_, q, _) = v.sample_at(*x_mid);
+            for d in 0..3 {
+                bcg[d] += q * lever[d];
+            }
+        }
+        let pul = &h.params().pulmonary;
+        let q_pa_pu = (p.p_pa - p.p_pu) / pul.r_pul;
+        let q_pu_la = (p.p_pu - p.p_la) / pul.r_pu_la;
+        let hl = &self.heart_levers;
+        for (q, lever) in [
+            (y[StateIndex::Q_MT], hl.mitral),
+            (y[StateIndex::Q_TC], hl.tricuspid),
+            (y[StateIndex::Q_PV], hl.pulmonary_valve),
+            (q_pa_pu, hl.pulmonary),
+            (q_pu_la, hl.pulmonary_veins),
+        ] {
+            for d in 0..3 {
+                bcg[d] += q * lever[d];
+            }
+        }
+        let w = &self.net.windkessels[self.ppg_wk];
+        let (p_apw, _, _) = {
+            let v = &self.net.vessels[self.apw_vessel];
+            v.sample_at(self.levers[self.apw_vessel].0)
+        };
+        Ok(Observation {
+            t: self.net.time,
+            apw: p_apw / MMHG,
+            ppg: w.c * w.pc, // C·Pc: cm⁵/dyn × dyn/cm² = mL
+            // Body frame: x left, y anterior, z cranial → (head–foot, lateral, dorso-ventral).
+            bcg: [self.bcg_scale * bcg[2], self.bcg_scale * bcg[0], self.bcg_scale * bcg[1]],
+            p_root: p.p_root / MMHG,
+            q_av: y[StateIndex::Q_AV],
+            v_lv: y[StateIndex::V_LV],
+            v_rv: y[StateIndex::V_RV],
+            p_ra: p.p_ra / MMHG,
+            p_pa: p.p_pa / MMHG,
+            p_pu: p.p_pu / MMHG,
+        })
+    }
+
+    /// Total blood volume, mL: 0D compartments, 1D vessels, Windkessel compliances.
+    pub fn total_volume(&self) -> Result<f64> {
+        let zero_d = self.heart()?.total_volume();
+        let one_d: f64 = self
+            .net
+            .vessels
+            .iter()
+            .map(|v| {
+                let a = v.area();
+                let n = a.len();
+                // Trapezoid over the grid.
+                v.dx * (a.iter().sum::<f64>() - 0.5 * (a[0] + a[n - 1]))
+            })
+            .sum();
+        let wk: f64 = self.net.windkessels.iter().map(|w| w.c * w.pc).sum();
+        Ok(zero_d + one_d + wk)
+    }
+}
+
+/// Kinematic viscosity used by the simulator, cm²/s. The paper prints 4.43 cm²/s, about
+/// 100× blood's; we take 0.0443 cm²/s (4.43 mm²/s), see `host/data/network55/README.md`.
+pub const NU_CM2_S: f64 = 0.0443;
+
+/// Olufsen's boundary layer δ = √(νT/2π), cm, at the heart period.
+pub fn boundary_layer_cm(hr: f64) -> f64 {
+    (NU_CM2_S * (60.0 / hr) / (2.0 * std::f64::consts::PI)).sqrt()
+}

@@ -1,0 +1,246 @@
+//! One closed-loop simulation: periodic steady state, then 10.24 s recorded at 250 Hz
+//! (signals and traces), and the 13 biomarkers over the complete recorded cycles.
+
+use super::model::{ClosedLoop, Observation, Theta};
+use super::preset::Preset;
+use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
+use anyhow::Result;
+use serde::Serialize;
+
+/// Phase points per cycle compared by the periodicity test.
+const PHASES: usize = 128;
+
+/// A finished simulation.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClosedLoopRun {
+    /// apw, ppg, bcg_hf, bcg_lat, bcg_dv at 250 Hz (channel-major, 5 × 2560).
+    pub signals: Vec<f32>,
+    /// Aortic-root pressure (mmHg), aortic-valve flow (mL/s), LV and RV volume (mL),
+    /// at 250 Hz (4 × 2560).
+    pub traces: Vec<f32>,
+    /// The 13 biomarkers (DESIGN.md order and units).
+    pub biomarkers: [f64; 13],
+    /// Cycles run before recording.
+    pub cycles: usize,
+    /// Whether the periodicity test passed (always true for fixed-cycle presets).
+    pub converged: bool,
+    /// RMS change of the APW (mmHg) and LV volume (mL) over the last two cycles.
+    pub last_change: [f64; 2],
+    /// 1D steps in all.
+    pub steps: u64,
+    /// Grid nodes.
+    pub nodes: usize,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+fn rms(a: &[f64], b: &[f64]) -> f64 {
+    (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len().max(1) as f64).sqrt()
+}
+
+/// Runs `theta` with `preset`; `progress(cycle, apw_change)` is called after each cycle.
+pub fn simulate(theta: &Theta, preset: &Preset, mut progress: impl FnMut(usize, f64)) -> Result<ClosedLoopRun> {
+    let t0 = std::time::Instant::now();
+    let mut m = ClosedLoop::new(theta, preset)?;
+    let rr = m.rr();
+    // Phase-sampled APW and LV volume of the previous and current cycle.
+    let mut prev: Option<(Vec<f64>, Vec<f64>)> = None;
+    let mut cycles = 0usize;
+    let mut converged = false;
+    let mut last_change = [f64::NAN; 2];
+    while cycles < preset.cycles_max {
+        let start = cycles as f64 * rr;
+        let (mut apw, mut vlv) = (Vec::with_capacity(PHASES), Vec::with_capacity(PHASES));
+        while apw.len() < PHASES {
+            let target = start + rr * apw.len() as f64 / PHASES as f64;
+            while m.time() < target {
+                m.step()?;
+            }
+            let o = m.observe()?;
+            apw.push(o.apw);
+            vlv.push(o.v_lv);
+        }
+        while m.time() < start + rr {
+            m.step()?;
+        }
+        cycles += 1;
+        if let Some((pa, pv)) = &prev {
+            last_change = [rms(&apw, pa), rms(&vlv, pv)];
+        }
+        progress(cycles, last_change[0]);
+        if !preset.fixed_cycles
+            && cycles >= preset.cycles_min
+            && last_change[0] < preset.tol_mmhg
+            && last_change[1] < preset.tol_ml
+        {
+            converged = true;
+            break;
+        }
+        prev = Some((apw, vlv));
+    }
+    if preset.fixed_cycles {
+        converged = true;
+    }
+    // Record from the start of the next cycle.
+    let t_rec = cycles as f64 * rr;
+    while m.time() < t_rec {
+        m.step()?;
+    }
+    let n = SIGNAL_SAMPLES;
+    let fs = f64::from(SIGNAL_RATE_HZ);
+    let mut signals = vec![0.0f32; 5 * n];
+    let mut traces = vec![0.0f32; 4 * n];
+    let mut acc = CycleAccumulator::new(t_rec, rr);
+    let mut before = m.observe()?;
+    let mut k = 0usize;
+    while k < n {
+        let after_dt = m.step()?;
+        let after = m.observe()?;
+        acc.add(&after, after_dt);
+        // Linear interpolation onto the 250 Hz clock.
+        while k < n {
+            let tk = t_rec + k as f64 / fs;
+            if tk > after.t {
+                break;
+            }
+            let w = if after.t > before.t { ((tk - before.t) / (after.t - before.t)).clamp(0.0, 1.0) } else { 1.0 };
+            let lerp = |a: f64, b: f64| (a + w * (b - a)) as f32;
+            let s = [
+                lerp(before.apw, after.apw),
+                lerp(before.ppg, after.ppg),
+                lerp(before.bcg[0], after.bcg[0]),
+                lerp(before.bcg[1], after.bcg[1]),
+                lerp(before.bcg[2], after.bcg[2]),
+            ];
+            for (c, v) in s.into_iter().enumerate() {
+                signals[c * n + k] = v;
+            }
+            let t = [
+                lerp(before.p_root, after.p_root),
+                lerp(before.q_av, after.q_av),
+                lerp(before.v_lv, after.v_lv),
+                lerp(before.v_rv, after.v_rv),
+            ];
+            for (c, v) in t.into_iter().enumerate() {
+                traces[c * n + k] = v;
+            }
+            k += 1;
+        }
+        before = after;
+    }
+    let biomarkers = acc.biomarkers(theta)?;
+    Ok(ClosedLoopRun {
+        signals,
+        traces,
+        biomarkers,
+        cycles,
+        converged,
+        last_change,
+        steps: m.steps(),
+        nodes: m.nodes(),
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Time-weighted means and per-cycle extremes over the complete cycles of the record.
+struct CycleAccumulator {
+    t0: f64,
+    rr: f64,
+    current: usize,
+    cur: CycleSums,
+    done: Vec<CycleSums>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct CycleSums {
+    time: f64,
+    p_root: f64,
+    q_av: f64,
+    p_ra: f64,
+    p_pa: f64,
+    p_pu: f64,
+    lv: (f64, f64),
+    rv: (f64, f64),
+}
+
+impl CycleSums {
+    fn new() -> Self {
+        Self {
+            time: 0.0,
+            p_root: 0.0,
+            q_av: 0.0,
+            p_ra: 0.0,
+            p_pa: 0.0,
+            p_pu: 0.0,
+            lv: (f64::INFINITY, f64::NEG_INFINITY),
+            rv: (f64::INFINITY, f64::NEG_INFINITY),
+        }
+    }
+}
+
+impl CycleAccumulator {
+    fn new(t0: f64, rr: f64) -> Self {
+        Self {
+            t0,
+            rr,
+            current: 0,
+            cur: CycleSums::new(),
+            done: Vec::new(),
+        }
+    }
+
+    /// Adds the step that ended at `o.t` and lasted `dt` (rectangle rule).
+    fn add(&mut self, o: &Observation, dt: f64) {
+        let cycle = ((o.t - self.t0) / self.rr).floor().max(0.0) as usize;
+        if cycle != self.current {
+            if self.cur.time > 0.0 {
+                self.done.push(self.cur);
+            }
+            self.cur = CycleSums::new();
+            self.current = cycle;
+        }
+        let c = &mut self.cur;
+        c.time += dt;
+        c.p_root += o.p_root * dt;
+        c.q_av += o.q_av * dt;
+        c.p_ra += o.p_ra * dt;
+        c.p_pa += o.p_pa * dt;
+        c.p_pu += o.p_pu * dt;
+        c.lv = (c.lv.0.min(o.v_lv), c.lv.1.max(o.v_lv));
+        c.rv = (c.rv.0.min(o.v_rv), c.rv.1.max(o.v_rv));
+    }
+
+    fn biomarkers(&self, theta: &Theta) -> Result<[f64; 13]> {
+        let cycles = &self.done;
+        if cycles.is_empty() {
+            anyhow::bail!("the recording holds no complete cardiac cycle");
+        }
+        let time: f64 = cycles.iter().map(|c| c.time).sum();
+        let mean = |f: fn(&CycleSums) -> f64| cycles.iter().map(f).sum::<f64>() / time;
+        let per_cycle = |f: fn(&CycleSums) -> f64| cycles.iter().map(f).sum::<f64>() / cycles.len() as f64;
+        let map = mean(|c| c.p_root);
+        let co = mean(|c| c.q_av) * 60.0 / 1000.0; // mL/s → L/min
+        let cvp = mean(|c| c.p_ra);
+        let mpap = mean(|c| c.p_pa);
+        let pcwp = mean(|c| c.p_pu);
+        let lv_edv = per_cycle(|c| c.lv.1);
+        let lv_esv = per_cycle(|c| c.lv.0);
+        let rv_edv = per_cycle(|c| c.rv.1);
+        let rv_esv = per_cycle(|c| c.rv.0);
+        Ok([
+            theta.lv_ees,
+            co,
+            theta.hr,
+            map,
+            cvp,
+            mpap,
+            pcwp,
+            80.0 * (map - cvp) / co,
+            80.0 * (mpap - pcwp) / co,
+            100.0 * (lv_edv - lv_esv) / lv_edv,
+            100.0 * (rv_edv - rv_esv) / rv_edv,
+            lv_edv,
+            lv_esv,
+        ])
+    }
+}

@@ -21,9 +21,14 @@ enum Command {
     Sim1d(cardiotwin::sim::cli::Sim1dArgs),
     /// Throughput benchmarks (JSON on stdout).
     Bench(cardiotwin::sim::cli::BenchArgs),
+    /// One closed-loop 0D-1D simulation: signals, traces and biomarkers (CSV, JSON, PNG).
+    Simulate(cardiotwin::closedloop::cli::SimulateArgs),
     /// Simulation datasets: generate, info, plot, merge.
     #[command(subcommand)]
     Dataset(cardiotwin::dataset::cli::DatasetCommand),
+    /// Train neural posterior estimators (CNN embedding + MAF) for signal combinations
+    /// and seeds into one run directory (resumable).
+    Train(cardiotwin::npe::cli::TrainArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -32,7 +37,9 @@ fn main() -> std::process::ExitCode {
         Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),
         Command::Sim1d(args) => cardiotwin::sim::cli::run_sim1d(&args),
         Command::Bench(args) => cardiotwin::sim::cli::run_bench(&args),
+        Command::Simulate(args) => cardiotwin::closedloop::cli::run(&args),
         Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
+        Command::Train(args) => cardiotwin::npe::cli::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

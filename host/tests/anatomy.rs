@@ -171,6 +171,15 @@ fn the_tree_builds_a_valid_1d_network() {
     let a = t.by_name("R. ulnar II").unwrap();
     let (_, r2, c) = a.windkessel.unwrap();
     let wk = net.vessels[a.index - 1].windkessel.as_ref().unwrap();
-    assert_eq!(wk.r2, Some(1.5 * r2));
+    let f = t.r2_calibration();
+    assert_eq!(wk.r2, Some(1.5 * f * r2));
+    // The calibrated total is the documented one; the source's own is 1.417.
+    let total = t.parallel_terminal_resistance(f) / 1333.22;
+    assert!(
+        (total - cardiotwin::anatomy::tree::TERMINAL_RESISTANCE_MMHG_S_ML).abs() < 1e-9,
+        "{total}"
+    );
+    assert!((t.parallel_terminal_resistance(1.0) / 1333.22 - 1.417).abs() < 0.01);
+    assert!(f > 0.4 && f < 0.8, "R2 factor {f}");
     assert_eq!(wk.c, 0.5 * c);
 }

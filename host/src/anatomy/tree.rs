@@ -65,6 +65,13 @@ impl WallLaw {
     };
 }
 
+/// Total peripheral resistance of the tree's terminals in parallel at `r2_scale = 1`,
+/// mmHg·s/mL: the ADAN56 benchmark's (Boileau 2015), a published whole-body value. The
+/// source table's own total (1.417) was tuned for CO 4.5 L/min at MAP 107 mmHg; with this
+/// heart (CO ≈ 6 L/min) it gives a baseline MAP ≈ 150 mmHg, so every R2 is scaled by one
+/// common factor ([`ArterialTree::r2_calibration`]) that brings the total to this value.
+pub const TERMINAL_RESISTANCE_MMHG_S_ML: f64 = 0.892;
+
 /// Per-sample settings applied when building the 1D network.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NetworkSettings {
@@ -287,11 +294,38 @@ impl ArterialTree {
         self.arteries.iter().filter(|a| a.windkessel.is_some())
     }
 
+    /// Total resistance of the terminals (R1 + f·R2) in parallel, dyn·s/cm⁵.
+    pub fn parallel_terminal_resistance(&self, r2_factor: f64) -> f64 {
+        1.0 / self
+            .terminals()
+            .filter_map(|a| a.windkessel)
+            .map(|(r1, r2, _)| 1.0 / (r1 + r2_factor * r2))
+            .sum::<f64>()
+    }
+
+    /// The common factor on every R2 that makes the parallel terminal resistance equal
+    /// [`TERMINAL_RESISTANCE_MMHG_S_ML`] (bisection; the total is increasing in it).
+    pub fn r2_calibration(&self) -> f64 {
+        let target = TERMINAL_RESISTANCE_MMHG_S_ML * 1333.22;
+        let (mut lo, mut hi) = (1e-3, 10.0);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if self.parallel_terminal_resistance(mid) < target {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// The 1D network for one sample: Olufsen's tube law with `settings.wall`, the
-    /// boundary-layer friction, every terminal R2 × `r2_scale` and C × `c_scale`.
+    /// boundary-layer friction, every terminal R2 × [`Self::r2_calibration`] × `r2_scale`
+    /// and C × `c_scale`.
     /// Node ids: artery `i` runs from its parent's end node to node `i + 1`; the
     /// ascending aorta starts at node 1 (the inlet).
     pub fn network(&self, settings: &NetworkSettings) -> NetworkSpec {
+        let r2_factor = self.r2_calibration() * settings.r2_scale;
         let vessels = self
             .arteries
             .iter()
@@ -310,7 +344,7 @@ impl ArterialTree {
                 tn: a.index as i64 + 1,
                 windkessel: a.windkessel.map(|(r1, r2, c)| WindkesselSpec {
                     r1,
-                    r2: Some(r2 * settings.r2_scale),
+                    r2: Some(r2 * r2_factor),
                     c: c * settings.c_scale,
                     p_out: settings.p_venous,
                     impedance_matching: false,

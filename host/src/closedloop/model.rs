@@ -57,7 +57,10 @@ impl Theta {
                 r2_scale,
                 c_scale,
             }),
-            _ => bail!("expected 7 parameters (hr, k1, k2, k3, lv_ees, r2_scale, c_scale), got {}", v.len()),
+            _ => bail!(
+                "expected 7 parameters (hr, k1, k2, k3, lv_ees, r2_scale, c_scale), got {}",
+                v.len()
+            ),
         }
     }
 
@@ -142,7 +145,10 @@ impl ClosedLoop {
             .with_lv_ees_mmhg_per_ml(theta.lv_ees);
         let heart = Circulation0d::new_coupled(heart_params).context("0D circulation")?;
         let (p_sup, p_inf) = heart.venous_outlet_pressures();
-        let blood = Blood { rho: 1.06, mu: 1.06 * NU_CM2_S };
+        let blood = Blood {
+            rho: 1.06,
+            mu: 1.06 * NU_CM2_S,
+        };
         let settings = NetworkSettings {
             wall: WallLaw {
                 k1: theta.k1,
@@ -157,7 +163,8 @@ impl ClosedLoop {
             p_venous: 0.5 * (p_sup + p_inf),
         };
         let spec = tree.network(&settings);
-        let mut net = Network::with_inlet(&spec, preset.dx, Box::new(heart)).context("1D network")?;
+        let mut net =
+            Network::with_inlet(&spec, preset.dx, Box::new(heart)).context("1D network")?;
         // Start the tree near a diastolic level so the first cycles are short.
         net.set_uniform_pressure(80.0 * MMHG)?;
         let (mut upper, mut lower) = (Vec::new(), Vec::new());
@@ -169,7 +176,9 @@ impl ClosedLoop {
             }
         }
         let apw_vessel = net.vessel_index(APW_VESSEL).context("APW vessel missing")?;
-        let ppg_vessel = net.vessel_index(PPG_TERMINAL).context("PPG terminal missing")?;
+        let ppg_vessel = net
+            .vessel_index(PPG_TERMINAL)
+            .context("PPG terminal missing")?;
         let ppg_wk = net
             .windkessels
             .iter()
@@ -233,11 +242,15 @@ impl ClosedLoop {
     }
 
     fn heart(&self) -> Result<&Circulation0d> {
-        self.net.inlet_ref::<Circulation0d>().context("the inlet is not the 0D circulation")
+        self.net
+            .inlet_ref::<Circulation0d>()
+            .context("the inlet is not the 0D circulation")
     }
 
     fn exchange_pressures(&mut self) {
-        let Some(h) = self.net.inlet_ref::<Circulation0d>() else { return };
+        let Some(h) = self.net.inlet_ref::<Circulation0d>() else {
+            return;
+        };
         let (p_sup, p_inf) = h.venous_outlet_pressures();
         for &k in &self.upper {
             self.net.windkessels[k].p_out = p_sup;
@@ -249,8 +262,16 @@ impl ClosedLoop {
 
     /// One coupled step; returns dt.
     pub fn step(&mut self) -> Result<f64> {
-        let q_sup: f64 = self.upper.iter().map(|&k| self.net.windkessels[k].q_out()).sum();
-        let q_inf: f64 = self.lower.iter().map(|&k| self.net.windkessels[k].q_out()).sum();
+        let q_sup: f64 = self
+            .upper
+            .iter()
+            .map(|&k| self.net.windkessels[k].q_out())
+            .sum();
+        let q_inf: f64 = self
+            .lower
+            .iter()
+            .map(|&k| self.net.windkessels[k].q_out())
+            .sum();
         self.net
             .inlet_mut::<Circulation0d>()
             .context("the inlet is not the 0D circulation")?
@@ -297,7 +318,11 @@ impl ClosedLoop {
             apw: p_apw / MMHG,
             ppg: w.c * w.pc, // C·Pc: cm⁵/dyn × dyn/cm² = mL
             // Body frame: x left, y anterior, z cranial → (head–foot, lateral, dorso-ventral).
-            bcg: [self.bcg_scale * bcg[2], self.bcg_scale * bcg[0], self.bcg_scale * bcg[1]],
+            bcg: [
+                self.bcg_scale * bcg[2],
+                self.bcg_scale * bcg[0],
+                self.bcg_scale * bcg[1],
+            ],
             p_root: p.p_root / MMHG,
             q_av: y[StateIndex::Q_AV],
             v_lv: y[StateIndex::V_LV],

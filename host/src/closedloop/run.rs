@@ -39,7 +39,11 @@ fn rms(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Runs `theta` with `preset`; `progress(cycle, apw_change)` is called after each cycle.
-pub fn simulate(theta: &Theta, preset: &Preset, mut progress: impl FnMut(usize, f64)) -> Result<ClosedLoopRun> {
+pub fn simulate(
+    theta: &Theta,
+    preset: &Preset,
+    mut progress: impl FnMut(usize, f64),
+) -> Result<ClosedLoopRun> {
     let t0 = std::time::Instant::now();
     let mut m = ClosedLoop::new(theta, preset)?;
     let rr = m.rr();
@@ -103,7 +107,11 @@ pub fn simulate(theta: &Theta, preset: &Preset, mut progress: impl FnMut(usize, 
             if tk > after.t {
                 break;
             }
-            let w = if after.t > before.t { ((tk - before.t) / (after.t - before.t)).clamp(0.0, 1.0) } else { 1.0 };
+            let w = if after.t > before.t {
+                ((tk - before.t) / (after.t - before.t)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
             let lerp = |a: f64, b: f64| (a + w * (b - a)) as f32;
             let s = [
                 lerp(before.apw, after.apw),
@@ -217,7 +225,8 @@ impl CycleAccumulator {
         }
         let time: f64 = cycles.iter().map(|c| c.time).sum();
         let mean = |f: fn(&CycleSums) -> f64| cycles.iter().map(f).sum::<f64>() / time;
-        let per_cycle = |f: fn(&CycleSums) -> f64| cycles.iter().map(f).sum::<f64>() / cycles.len() as f64;
+        let per_cycle =
+            |f: fn(&CycleSums) -> f64| cycles.iter().map(f).sum::<f64>() / cycles.len() as f64;
         let map = mean(|c| c.p_root);
         let co = mean(|c| c.q_av) * 60.0 / 1000.0; // mL/s → L/min
         let cvp = mean(|c| c.p_ra);

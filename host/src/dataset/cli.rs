@@ -52,8 +52,8 @@ pub struct GenerateArgs {
     /// Prior seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Simulation preset: `toy` (a closed-form circulation for testing the dataset
-    /// machinery); `quick`, `fast`, `paper` (the closed-loop 0D-1D simulator).
+    /// Simulation preset: `quick`, `fast`, `paper` (the closed-loop 0D-1D simulator), or
+    /// `toy` (a closed-form circulation for testing the dataset machinery).
     #[arg(long)]
     pub preset: String,
     /// Dataset directory.
@@ -96,10 +96,11 @@ fn parse_job(s: &str) -> Result<Job, String> {
 pub fn simulator_for(preset: &str) -> Result<Box<dyn Simulator>> {
     match preset {
         "toy" => Ok(Box::new(ToyCirculation)),
-        "quick" | "fast" | "paper" => bail!(
-            "preset '{preset}' runs the closed-loop 0D-1D simulator, which is not wired into datasets yet \
-             (issue #4); use --preset toy to exercise the dataset pipeline"
-        ),
+        "quick" | "fast" | "paper" => Ok(Box::new(
+            crate::closedloop::simulator::ClosedLoopSimulator {
+                preset: crate::closedloop::preset::Preset::named(preset)?,
+            },
+        )),
         other => bail!("unknown preset '{other}' (use toy, quick, fast or paper)"),
     }
 }

@@ -1,0 +1,177 @@
+//! The closed-loop 0D-1D simulator (quick preset): periodic, conserving blood volume,
+//! physiological at baseline, responding to its parameters in the right direction.
+
+use cardiotwin::closedloop::model::{ClosedLoop, Theta};
+use cardiotwin::closedloop::preset::Preset;
+use cardiotwin::closedloop::run::{ClosedLoopRun, simulate};
+use cardiotwin::dataset::simulator::SIGNAL_SAMPLES;
+
+fn quick() -> Preset {
+    Preset::named("quick").unwrap()
+}
+
+fn run(theta: &Theta) -> ClosedLoopRun {
+    let r = simulate(theta, &quick(), |_, _| {}).expect("simulation");
+    assert!(
+        r.converged,
+        "not periodic after {} cycles: {:?}",
+        r.cycles, r.last_change
+    );
+    r
+}
+
+fn channel(r: &ClosedLoopRun, c: usize) -> &[f32] {
+    &r.signals[c * SIGNAL_SAMPLES..(c + 1) * SIGNAL_SAMPLES]
+}
+
+fn trace(r: &ClosedLoopRun, c: usize) -> &[f32] {
+    &r.traces[c * SIGNAL_SAMPLES..(c + 1) * SIGNAL_SAMPLES]
+}
+
+fn ptp(v: &[f32]) -> f32 {
+    let (lo, hi) = v
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    hi - lo
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn blood_volume_is_conserved_over_cycles() {
+    let mut m = ClosedLoop::new(&Theta::baseline(), &quick()).unwrap();
+    let v0 = m.total_volume().unwrap();
+    let t_end = 3.0 * m.rr();
+    while m.time() < t_end {
+        m.step().unwrap();
+    }
+    let v1 = m.total_volume().unwrap();
+    let drift = (v1 - v0).abs() / v0;
+    println!(
+        "closed-loop blood volume {v0:.3} -> {v1:.3} mL over 3 cycles: relative drift {drift:.2e}"
+    );
+    assert!(drift < 1e-4, "blood volume drifted by {drift:.2e}");
+}
+
+#[test]
+fn baseline_is_periodic_and_physiological() {
+    let r = run(&Theta::baseline());
+    let b = r.biomarkers;
+    println!("baseline (quick): {:?}, {} cycles", b, r.cycles);
+    let check = |name: &str, v: f64, lo: f64, hi: f64| {
+        assert!(
+            (lo..=hi).contains(&v),
+            "{name} = {v:.2} outside [{lo}, {hi}]"
+        )
+    };
+    check("co", b[1], 4.0, 8.0);
+    check("map", b[3], 75.0, 120.0);
+    check("cvp", b[4], 1.0, 10.0);
+    check("mpap", b[5], 10.0, 30.0);
+    check("pcwp", b[6], 4.0, 15.0);
+    check("lv_ef", b[9], 45.0, 75.0);
+    check("rv_ef", b[10], 40.0, 70.0);
+    check("lv_edv", b[11], 90.0, 190.0);
+    // Pulse amplification: the radial pulse is wider than the aortic-root pulse, and its
+    // mean a little lower (viscous losses along the arm).
+    let (apw, root) = (channel(&r, 0), trace(&r, 0));
+    assert!(
+        ptp(apw) > 1.1 * ptp(root),
+        "radial PP {} vs root PP {}",
+        ptp(apw),
+        ptp(root)
+    );
+    let drop = mean(root) - mean(apw);
+    assert!(
+        (0.0..10.0).contains(&drop),
+        "mean pressure drop root→radial {drop:.2} mmHg"
+    );
+    // Stroke volume from the valve flow equals EDV − ESV.
+    let sv_flow = mean(trace(&r, 1)) * 60.0 / b[2];
+    let sv_vol = b[11] - b[12];
+    assert!(
+        (sv_flow - sv_vol).abs() < 0.03 * sv_vol,
+        "SV {sv_flow:.2} (flow) vs {sv_vol:.2} (volumes)"
+    );
+    assert!(r.signals.iter().all(|v| v.is_finite()));
+    // The BCG is a small body velocity (mm/s), largest head–foot or dorso-ventral.
+    let bcg_hf = ptp(channel(&r, 2));
+    assert!(
+        bcg_hf > 0.01 && bcg_hf < 2.0,
+        "BCG head-foot peak-to-peak {bcg_hf} cm/s"
+    );
+}
+
+#[test]
+fn biomarkers_move_with_their_parameters() {
+    let base = Theta::baseline();
+    let b0 = run(&base).biomarkers;
+    let stiff_lv = run(&Theta {
+        lv_ees: 4.5,
+        ..base
+    })
+    .biomarkers;
+    assert!(
+        stiff_lv[9] > b0[9] + 2.0,
+        "EF {} -> {} with higher Ees",
+        b0[9],
+        stiff_lv[9]
+    );
+    let resistive = run(&Theta {
+        r2_scale: 1.8,
+        ..base
+    })
+    .biomarkers;
+    assert!(
+        resistive[3] > b0[3] + 10.0 && resistive[7] > b0[7] * 1.3,
+        "MAP/SVR with r2_scale 1.8: {:?}",
+        (resistive[3], resistive[7])
+    );
+    let fast_hr = run(&Theta { hr: 140.0, ..base }).biomarkers;
+    assert_eq!(fast_hr[2], 140.0);
+    // Cardiac output rises with rate, stroke volume falls. (EDV does not fall here:
+    // without a baroreflex the large pulmonary venous pool keeps the LV filled; see
+    // host/data/cardiovascular/README.md.)
+    let (sv0, sv1) = (b0[11] - b0[12], fast_hr[11] - fast_hr[12]);
+    println!(
+        "75 -> 140 bpm: CO {:.2} -> {:.2} L/min, SV {sv0:.1} -> {sv1:.1} mL, EDV {:.1} -> {:.1} mL",
+        b0[1], fast_hr[1], b0[11], fast_hr[11]
+    );
+    assert!(fast_hr[1] > b0[1] && sv1 < sv0);
+}
+
+#[test]
+fn the_prior_corners_simulate() {
+    // Slow and fast hearts, soft and stiff walls, weak and strong LV.
+    for theta in [
+        Theta {
+            hr: 40.0,
+            k1: 1.5e6,
+            k2: -15.0,
+            k3: 1.5e5,
+            lv_ees: 0.5,
+            r2_scale: 0.9,
+            c_scale: 2.0,
+        },
+        Theta {
+            hr: 150.0,
+            k1: 5e6,
+            k2: -5.0,
+            k3: 5e5,
+            lv_ees: 5.0,
+            r2_scale: 2.0,
+            c_scale: 0.5,
+        },
+    ] {
+        let r = simulate(&theta, &quick(), |_, _| {}).expect("simulation at a prior corner");
+        assert!(
+            r.biomarkers.iter().all(|v| v.is_finite()),
+            "{theta:?}: {:?}",
+            r.biomarkers
+        );
+    }
+}

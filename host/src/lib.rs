@@ -14,6 +14,8 @@ pub mod circulation;
 pub mod closedloop;
 /// Simulation datasets: generation, manifest, shards, info, merge, plots.
 pub mod dataset;
+/// Neural posterior estimation with burn: CNN embeddings + masked autoregressive flow.
+pub mod npe;
 pub mod preprocess_cmd;
 pub mod signal_io;
 pub mod sim;

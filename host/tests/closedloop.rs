@@ -175,3 +175,40 @@ fn the_prior_corners_simulate() {
         );
     }
 }
+
+#[test]
+fn repeating_the_periodic_cycle_equals_simulating_the_record() {
+    let theta = Theta {
+        hr: 67.0,
+        ..Theta::baseline()
+    };
+    let rep = simulate(&theta, &quick(), |_, _| {}).unwrap();
+    let full = simulate(
+        &theta,
+        &Preset {
+            replicate_cycle: false,
+            ..quick()
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    for c in 0..5 {
+        let (a, b) = (channel(&full, c), channel(&rep, c));
+        let nrms = (a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| ((x - y) as f64).powi(2))
+            .sum::<f64>()
+            / a.len() as f64)
+            .sqrt()
+            / ptp(a) as f64;
+        println!(
+            "channel {c}: NRMS replicated vs simulated {:.4} %",
+            100.0 * nrms
+        );
+        assert!(nrms < 0.005, "channel {c}: NRMS {nrms}");
+    }
+    for (k, (x, y)) in full.biomarkers.iter().zip(&rep.biomarkers).enumerate() {
+        assert!((x - y).abs() <= 2e-3 * x.abs(), "biomarker {k}: {x} vs {y}");
+    }
+}

@@ -3,7 +3,7 @@
 
 use super::model::Theta;
 use super::preset::Preset;
-use super::run::{ClosedLoopRun, simulate};
+use super::run::{ClosedLoopRun, TRACES, simulate};
 use crate::dataset::simulator::{BIOMARKERS, CHANNELS, SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::prelude::*;
@@ -14,14 +14,32 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
     /// DESIGN.md's baseline parameters (hr 75, Olufsen's wall law, nominal LV Ees).
-    #[arg(long, conflicts_with = "theta")]
+    #[arg(long, conflicts_with_all = ["theta", "prior_sample"])]
     pub baseline: bool,
     /// Parameters hr,k1,k2,k3,lv_ees,r2_scale,c_scale (prior order and units).
-    #[arg(long, value_delimiter = ',', num_args = 7)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 7,
+        conflicts_with = "prior_sample"
+    )]
     pub theta: Option<Vec<f64>>,
+    /// Parameter overrides on top of the baseline (or of --prior-sample), `k=v,…` with
+    /// keys hr, k1, k2, k3, lv_ees, r2_scale, c_scale.
+    #[arg(long, value_delimiter = ',')]
+    pub params: Vec<String>,
+    /// Draw the parameters from the prior: sample INDEX of seed SEED, `SEED` or `SEED:INDEX`.
+    #[arg(long)]
+    pub prior_sample: Option<String>,
+    /// Also write simulation.png (APW, PPG, BCG, aortic pressure, LV pressure–volume loop).
+    #[arg(long)]
+    pub plot: bool,
     /// Preset: quick, fast or paper.
     #[arg(long, default_value = "quick")]
     pub preset: String,
+    /// Override the preset's grid spacing, cm.
+    #[arg(long)]
+    pub dx: Option<f64>,
     /// Output directory (signals.csv, biomarkers.json, simulation.png).
     #[arg(long)]
     pub out: PathBuf,
@@ -32,12 +50,70 @@ pub struct SimulateArgs {
 
 /// Runs the command.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    let theta = match (&args.theta, args.baseline) {
+    let mut theta = match (&args.theta, &args.prior_sample) {
         (Some(v), _) => Theta::from_slice(v)?,
-        (None, true) => Theta::baseline(),
-        (None, false) => bail!("give --baseline or --theta hr,k1,k2,k3,lv_ees,r2_scale,c_scale"),
+        (None, Some(spec)) => {
+            let (seed, index) = match spec.split_once(':') {
+                Some((s, i)) => (s.parse::<u64>(), i.parse::<u64>()),
+                None => (spec.parse::<u64>(), Ok(0)),
+            };
+            let (Ok(seed), Ok(index)) = (seed, index) else {
+                bail!("--prior-sample '{spec}' is not SEED or SEED:INDEX");
+            };
+            Theta::from_slice(&crate::dataset::prior::Prior::paper().sample(seed, index))?
+        }
+        (None, None) => {
+            if !args.baseline && args.params.is_empty() {
+                bail!("give --baseline, --params k=v,…, --theta or --prior-sample");
+            }
+            Theta::baseline()
+        }
     };
-    let preset = Preset::named(&args.preset)?;
+    for kv in &args.params {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--params entry '{kv}' is not key=value"))?;
+        let v: f64 = v
+            .trim()
+            .parse()
+            .with_context(|| format!("--params {k}: '{v}' is not a number"))?;
+        let slot = match k.trim() {
+            "hr" => &mut theta.hr,
+            "k1" => &mut theta.k1,
+            "k2" => &mut theta.k2,
+            "k3" => &mut theta.k3,
+            "lv_ees" => &mut theta.lv_ees,
+            "r2_scale" => &mut theta.r2_scale,
+            "c_scale" => &mut theta.c_scale,
+            other => bail!(
+                "--params: unknown key '{other}' (use hr, k1, k2, k3, lv_ees, r2_scale, c_scale)"
+            ),
+        };
+        *slot = v;
+    }
+    let prior = crate::dataset::prior::Prior::paper();
+    let vals = [
+        theta.hr,
+        theta.k1,
+        theta.k2,
+        theta.k3,
+        theta.lv_ees,
+        theta.r2_scale,
+        theta.c_scale,
+    ];
+    if !vals.iter().all(|v| v.is_finite()) {
+        bail!("parameters must be finite: {vals:?}");
+    }
+    if args.theta.is_some() && !prior.contains(&vals) {
+        eprintln!("note: parameters lie outside the prior box (the model still runs)");
+    }
+    let mut preset = Preset::named(&args.preset)?;
+    if let Some(dx) = args.dx {
+        if !(dx > 0.0 && dx.is_finite()) {
+            bail!("--dx must be a positive length in cm, got {dx}");
+        }
+        preset.dx = dx;
+    }
     let tty = std::io::stderr().is_terminal();
     let r = simulate(&theta, &preset, |c, change| {
         if tty {
@@ -71,7 +147,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             args.out.join("biomarkers.json").display()
         )
     })?;
-    plot(&args.out.join("simulation.png"), &r)?;
+    if args.plot {
+        plot(&args.out.join("simulation.png"), &r)?;
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -95,13 +173,6 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-const TRACES: [(&str, &str); 4] = [
-    ("p_root", "mmHg"),
-    ("q_av", "mL/s"),
-    ("v_lv", "mL"),
-    ("v_rv", "mL"),
-];
-
 fn write_csv(path: &Path, r: &ClosedLoopRun) -> Result<()> {
     let n = SIGNAL_SAMPLES;
     let mut s = String::from("t_s");
@@ -115,7 +186,7 @@ fn write_csv(path: &Path, r: &ClosedLoopRun) -> Result<()> {
         for c in 0..5 {
             s.push_str(&format!(",{}", r.signals[c * n + k]));
         }
-        for c in 0..4 {
+        for c in 0..TRACES.len() {
             s.push_str(&format!(",{}", r.traces[c * n + k]));
         }
         s.push('\n');
@@ -126,18 +197,19 @@ fn write_csv(path: &Path, r: &ClosedLoopRun) -> Result<()> {
 fn plot(path: &Path, r: &ClosedLoopRun) -> Result<()> {
     crate::dataset::plot::register_font()?;
     let n = SIGNAL_SAMPLES;
-    let root = BitMapBackend::new(path, (1400, 1600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let series: Vec<(String, &[f32])> =
-        CHANNELS
-            .iter()
-            .enumerate()
-            .map(|(c, name)| (name.to_string(), &r.signals[c * n..(c + 1) * n]))
-            .chain(TRACES.iter().enumerate().map(|(c, (name, unit))| {
-                (format!("{name} [{unit}]"), &r.traces[c * n..(c + 1) * n])
-            }))
-            .collect();
-    for (area, (name, v)) in root.split_evenly((series.len(), 1)).iter().zip(series) {
+    let e = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
+    let root = BitMapBackend::new(path, (1600, 1200)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let (left, right) = root.split_horizontally(1100);
+    let units = ["mmHg", "mL", "cm/s", "cm/s", "cm/s"];
+    let mut series: Vec<(String, &[f32])> = CHANNELS
+        .iter()
+        .zip(units)
+        .enumerate()
+        .map(|(c, (name, unit))| (format!("{name} [{unit}]"), &r.signals[c * n..(c + 1) * n]))
+        .collect();
+    series.push(("aortic root pressure [mmHg]".into(), &r.traces[..n]));
+    for (area, (name, v)) in left.split_evenly((series.len(), 1)).iter().zip(series) {
         let (lo, hi) = v
             .iter()
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
@@ -153,12 +225,12 @@ fn plot(path: &Path, r: &ClosedLoopRun) -> Result<()> {
                 0f32..(n as f32 / SIGNAL_RATE_HZ as f32),
                 (lo - pad)..(hi + pad),
             )
-            .map_err(|e| anyhow!("{e}"))?;
+            .map_err(|x| e(&x))?;
         chart
             .configure_mesh()
             .label_style(("sans-serif", 10))
             .draw()
-            .map_err(|e| anyhow!("{e}"))?;
+            .map_err(|x| e(&x))?;
         chart
             .draw_series(LineSeries::new(
                 v.iter()
@@ -166,8 +238,36 @@ fn plot(path: &Path, r: &ClosedLoopRun) -> Result<()> {
                     .map(|(i, &x)| (i as f32 / SIGNAL_RATE_HZ as f32, x)),
                 &BLUE,
             ))
-            .map_err(|e| anyhow!("{e}"))?;
+            .map_err(|x| e(&x))?;
     }
+    // LV pressure–volume loop (traces 2 = V_LV, 4 = P_LV).
+    let (v, p) = (&r.traces[2 * n..3 * n], &r.traces[4 * n..5 * n]);
+    let range = |s: &[f32]| {
+        s.iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            })
+    };
+    let ((v0, v1), (p0, p1)) = (range(v), range(p));
+    let mut chart = ChartBuilder::on(&right.margin(20, 20, 10, 10))
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .caption("LV pressure-volume loop", ("sans-serif", 16))
+        .build_cartesian_2d((v0 - 5.0)..(v1 + 5.0), (p0 - 5.0).min(0.0)..(p1 + 10.0))
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("LV volume [mL]")
+        .y_desc("LV pressure [mmHg]")
+        .label_style(("sans-serif", 11))
+        .draw()
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(LineSeries::new(
+            v.iter().zip(p).map(|(&a, &b)| (a, b)),
+            &RED,
+        ))
+        .map_err(|x| e(&x))?;
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())

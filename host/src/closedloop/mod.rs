@@ -7,6 +7,7 @@
 //! - [`run`]: periodic steady state, recording, biomarkers.
 //! - [`simulator`]: the dataset [`Simulator`](crate::dataset::simulator::Simulator).
 
+pub mod bench;
 pub mod cli;
 pub mod model;
 pub mod preset;

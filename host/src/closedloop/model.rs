@@ -99,6 +99,8 @@ pub struct Observation {
     pub v_lv: f64,
     /// RV volume, mL.
     pub v_rv: f64,
+    /// LV pressure, mmHg.
+    pub p_lv: f64,
     /// RA pressure, mmHg.
     pub p_ra: f64,
     /// PA pressure, mmHg.
@@ -143,6 +145,7 @@ impl ClosedLoop {
         let heart_params = CirculationParams::baseline()
             .with_hr(theta.hr)
             .with_lv_ees_mmhg_per_ml(theta.lv_ees);
+        let p_fill = heart_params.initial.mean_filling_pressure;
         let heart = Circulation0d::new_coupled(heart_params).context("0D circulation")?;
         let (p_sup, p_inf) = heart.venous_outlet_pressures();
         let blood = Blood {
@@ -165,8 +168,10 @@ impl ClosedLoop {
         let spec = tree.network(&settings);
         let mut net =
             Network::with_inlet(&spec, preset.dx, Box::new(heart)).context("1D network")?;
-        // Start the tree near a diastolic level so the first cycles are short.
-        net.set_uniform_pressure(80.0 * MMHG)?;
+        // The whole circulation starts at rest at the mean circulatory filling pressure,
+        // so the stressed blood volume is the one the 0D parameters define; the heart
+        // then pumps it into the arteries.
+        net.set_uniform_pressure(p_fill)?;
         let (mut upper, mut lower) = (Vec::new(), Vec::new());
         for (k, w) in net.windkessels.iter().enumerate() {
             let a = &tree.arteries()[w.vessel];
@@ -281,6 +286,14 @@ impl ClosedLoop {
         Ok(dt)
     }
 
+    /// The two periodicity probes now, cheaply: (t, APW in mmHg, LV volume in mL).
+    pub fn probe(&self) -> Result<(f64, f64, f64)> {
+        let v = &self.net.vessels[self.apw_vessel];
+        let (p, _, _) = v.sample_at(self.levers[self.apw_vessel].0);
+        let y = self.heart()?.state();
+        Ok((self.net.time, p / MMHG, y[StateIndex::V_LV]))
+    }
+
     /// The observables now.
     pub fn observe(&self) -> Result<Observation> {
         let h = self.heart()?;
@@ -327,6 +340,7 @@ impl ClosedLoop {
             q_av: y[StateIndex::Q_AV],
             v_lv: y[StateIndex::V_LV],
             v_rv: y[StateIndex::V_RV],
+            p_lv: p.p_lv / MMHG,
             p_ra: p.p_ra / MMHG,
             p_pa: p.p_pa / MMHG,
             p_pu: p.p_pu / MMHG,

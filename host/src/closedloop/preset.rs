@@ -1,6 +1,14 @@
 //! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
-//! record; `fast` = CFL-adaptive dt at dx 0.1 cm, stop at periodic convergence, record;
-//! `quick` = `fast` at dx 0.5 cm, for demos and CI.
+//! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) at dx 0.5 cm, stop when the
+//! APW and LV volume change by less than 0.02 mmHg / 0.02 mL RMS from one cycle to the
+//! next, then record one cycle and repeat it; `quick` = `fast` at dx 1 cm and 0.05
+//! tolerances, for demos and CI.
+//!
+//! Why dx 0.5 cm for `fast`: against `paper` on the baseline, the biomarker and signal
+//! differences do not shrink below dx 0.5 (0.5 / 0.25 / 0.1 cm all give the same
+//! errors); they are set by the periodicity tolerance (measured: tolerance 0.05 →
+//! 1.1 % CVP error; 0.01 → 0.16 %). See the closing notes of issue #4 and
+//! `cardiotwin bench closed-loop`.
 
 use crate::sim::solver::TimeStep;
 use anyhow::{Result, bail};
@@ -24,6 +32,9 @@ pub struct Preset {
     pub tol_mmhg: f64,
     /// … and of the LV volume, mL.
     pub tol_ml: f64,
+    /// Record one more periodic cycle and repeat it over the 10.24 s, instead of
+    /// simulating the whole record.
+    pub replicate_cycle: bool,
 }
 
 impl Preset {
@@ -39,26 +50,29 @@ impl Preset {
                 fixed_cycles: true,
                 tol_mmhg: 0.0,
                 tol_ml: 0.0,
+                replicate_cycle: false,
             },
             "fast" => Self {
                 name: "fast",
-                dx: 0.1,
+                dx: 0.5,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
                 cycles_max: 60,
                 fixed_cycles: false,
-                tol_mmhg: 0.05,
-                tol_ml: 0.05,
+                tol_mmhg: 0.02,
+                tol_ml: 0.02,
+                replicate_cycle: true,
             },
             "quick" => Self {
                 name: "quick",
-                dx: 0.5,
+                dx: 1.0,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
                 cycles_max: 60,
                 fixed_cycles: false,
                 tol_mmhg: 0.1,
                 tol_ml: 0.1,
+                replicate_cycle: true,
             },
             other => bail!("unknown simulation preset '{other}' (use quick, fast or paper)"),
         })

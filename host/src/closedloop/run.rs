@@ -7,6 +7,15 @@ use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
 use anyhow::Result;
 use serde::Serialize;
 
+/// The traces recorded beside the signals (name, unit).
+pub const TRACES: [(&str, &str); 5] = [
+    ("p_root", "mmHg"),
+    ("q_av", "mL/s"),
+    ("v_lv", "mL"),
+    ("v_rv", "mL"),
+    ("p_lv", "mmHg"),
+];
+
 /// Phase points per cycle compared by the periodicity test.
 const PHASES: usize = 128;
 
@@ -16,7 +25,7 @@ pub struct ClosedLoopRun {
     /// apw, ppg, bcg_hf, bcg_lat, bcg_dv at 250 Hz (channel-major, 5 × 2560).
     pub signals: Vec<f32>,
     /// Aortic-root pressure (mmHg), aortic-valve flow (mL/s), LV and RV volume (mL),
-    /// at 250 Hz (4 × 2560).
+    /// LV pressure (mmHg), at 250 Hz (`TRACES` order, 5 × 2560).
     pub traces: Vec<f32>,
     /// The 13 biomarkers (DESIGN.md order and units).
     pub biomarkers: [f64; 13],
@@ -55,14 +64,23 @@ pub fn simulate(
     while cycles < preset.cycles_max {
         let start = cycles as f64 * rr;
         let (mut apw, mut vlv) = (Vec::with_capacity(PHASES), Vec::with_capacity(PHASES));
+        // Probes interpolated to exact phase times, so the variable CFL step adds no
+        // jitter to the cycle-to-cycle comparison.
+        let mut before = m.probe()?;
         while apw.len() < PHASES {
             let target = start + rr * apw.len() as f64 / PHASES as f64;
             while m.time() < target {
+                before = m.probe()?;
                 m.step()?;
             }
-            let o = m.observe()?;
-            apw.push(o.apw);
-            vlv.push(o.v_lv);
+            let after = m.probe()?;
+            let w = if after.0 > before.0 {
+                ((target - before.0) / (after.0 - before.0)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            apw.push(before.1 + w * (after.1 - before.1));
+            vlv.push(before.2 + w * (after.2 - before.2));
         }
         while m.time() < start + rr {
             m.step()?;
@@ -93,48 +111,74 @@ pub fn simulate(
     let n = SIGNAL_SAMPLES;
     let fs = f64::from(SIGNAL_RATE_HZ);
     let mut signals = vec![0.0f32; 5 * n];
-    let mut traces = vec![0.0f32; 4 * n];
+    let mut traces = vec![0.0f32; TRACES.len() * n];
     let mut acc = CycleAccumulator::new(t_rec, rr);
-    let mut before = m.observe()?;
-    let mut k = 0usize;
-    while k < n {
-        let after_dt = m.step()?;
-        let after = m.observe()?;
-        acc.add(&after, after_dt);
-        // Linear interpolation onto the 250 Hz clock.
-        while k < n {
-            let tk = t_rec + k as f64 / fs;
-            if tk > after.t {
-                break;
-            }
-            let w = if after.t > before.t {
-                ((tk - before.t) / (after.t - before.t)).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            let lerp = |a: f64, b: f64| (a + w * (b - a)) as f32;
-            let s = [
-                lerp(before.apw, after.apw),
-                lerp(before.ppg, after.ppg),
-                lerp(before.bcg[0], after.bcg[0]),
-                lerp(before.bcg[1], after.bcg[1]),
-                lerp(before.bcg[2], after.bcg[2]),
-            ];
-            for (c, v) in s.into_iter().enumerate() {
-                signals[c * n + k] = v;
-            }
-            let t = [
-                lerp(before.p_root, after.p_root),
-                lerp(before.q_av, after.q_av),
-                lerp(before.v_lv, after.v_lv),
-                lerp(before.v_rv, after.v_rv),
-            ];
-            for (c, v) in t.into_iter().enumerate() {
-                traces[c * n + k] = v;
-            }
-            k += 1;
+    let mut put = |k: usize, before: &Observation, after: &Observation, tk: f64| {
+        let w = if after.t > before.t {
+            ((tk - before.t) / (after.t - before.t)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let lerp = |a: f64, b: f64| (a + w * (b - a)) as f32;
+        let s = [
+            lerp(before.apw, after.apw),
+            lerp(before.ppg, after.ppg),
+            lerp(before.bcg[0], after.bcg[0]),
+            lerp(before.bcg[1], after.bcg[1]),
+            lerp(before.bcg[2], after.bcg[2]),
+        ];
+        for (c, v) in s.into_iter().enumerate() {
+            signals[c * n + k] = v;
         }
-        before = after;
+        let t = [
+            lerp(before.p_root, after.p_root),
+            lerp(before.q_av, after.q_av),
+            lerp(before.v_lv, after.v_lv),
+            lerp(before.v_rv, after.v_rv),
+            lerp(before.p_lv, after.p_lv),
+        ];
+        for (c, v) in t.into_iter().enumerate() {
+            traces[c * n + k] = v;
+        }
+    };
+    if preset.replicate_cycle {
+        // Periodic steady state: simulate one more cycle at full time resolution and
+        // lay it end to end on the 250 Hz clock (tests/closedloop.rs checks this
+        // against simulating the whole record).
+        let mut cycle = vec![m.observe()?];
+        while m.time() < t_rec + rr {
+            let dt = m.step()?;
+            let o = m.observe()?;
+            acc.add(&o, dt);
+            cycle.push(o);
+        }
+        acc.close_single();
+        for k in 0..n {
+            let phase = (k as f64 / fs).rem_euclid(rr);
+            let tk = t_rec + phase;
+            let j = cycle
+                .partition_point(|o| o.t < tk)
+                .clamp(1, cycle.len() - 1);
+            put(k, &cycle[j - 1], &cycle[j], tk);
+        }
+    } else {
+        let mut before = m.observe()?;
+        let mut k = 0usize;
+        while k < n {
+            let after_dt = m.step()?;
+            let after = m.observe()?;
+            acc.add(&after, after_dt);
+            // Linear interpolation onto the 250 Hz clock.
+            while k < n {
+                let tk = t_rec + k as f64 / fs;
+                if tk > after.t {
+                    break;
+                }
+                put(k, &before, &after, tk);
+                k += 1;
+            }
+            before = after;
+        }
     }
     let biomarkers = acc.biomarkers(theta)?;
     Ok(ClosedLoopRun {
@@ -216,6 +260,16 @@ impl CycleAccumulator {
         c.p_pu += o.p_pu * dt;
         c.lv = (c.lv.0.min(o.v_lv), c.lv.1.max(o.v_lv));
         c.rv = (c.rv.0.min(o.v_rv), c.rv.1.max(o.v_rv));
+    }
+
+    /// After exactly one recorded cycle: the step that crossed its end has already
+    /// closed it (and opened a one-step partial cycle that does not count), unless
+    /// rounding put that step a hair before the end.
+    fn close_single(&mut self) {
+        if self.done.is_empty() && self.cur.time > 0.0 {
+            self.done.push(self.cur);
+            self.cur = CycleSums::new();
+        }
     }
 
     fn biomarkers(&self, theta: &Theta) -> Result<[f64; 13]> {

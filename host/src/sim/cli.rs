@@ -124,6 +124,9 @@ pub struct BenchArgs {
 pub enum BenchTarget {
     /// 1D solver: vessel-kernel node updates per second and ADAN56 seconds per cycle (JSON on stdout).
     Sim(BenchSimArgs),
+    /// Closed loop: two presets on the same prior samples (time, biomarker and signal
+    /// differences; JSON on stdout).
+    ClosedLoop(crate::closedloop::bench::ClosedLoopBenchArgs),
 }
 
 /// Arguments of `bench sim`.
@@ -157,7 +160,14 @@ struct BenchOutput {
 
 /// Runs `bench sim` and prints JSON.
 pub fn run_bench(args: &BenchArgs) -> anyhow::Result<()> {
-    let BenchTarget::Sim(a) = &args.target;
+    let a = match &args.target {
+        BenchTarget::Sim(a) => a,
+        BenchTarget::ClosedLoop(c) => {
+            let r = crate::closedloop::bench::run(c)?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
+            return Ok(());
+        }
+    };
     let path = a.network.clone().unwrap_or_else(|| {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/boileau2015/adan56/adan56.yaml")
     });

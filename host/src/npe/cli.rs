@@ -1,0 +1,233 @@
+//! `cardiotwin train`: every (combination, seed) model of a run in one directory.
+//!
+//! ```text
+//! RUN/
+//!   run.json       dataset, configuration, combinations, seeds, record counts
+//!   config.toml    the resolved configuration
+//!   split.json     train/validation/test record indices (shared by all models)
+//!   metrics.json   combination → seed → training outcome
+//!   <combo>/seed<k>/ model.bpk model.json metrics.json config.toml train_log.csv loss.png
+//!                    [checkpoint/ while training]
+//! ```
+//! Rerunning the same command resumes: finished models are kept, interrupted ones
+//! continue from their checkpoint.
+
+use super::config::{Combo, NpeConfig};
+use super::data::{Split, read_manifest};
+use super::train::{TrainData, TrainOptions, TrainOutcome, train_model};
+use anyhow::{Context, Result, bail};
+use cardiotwin_shared::SignalKind;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `cardiotwin train`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Dataset directory (made by `cardiotwin dataset generate`).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// `all` or a comma-separated list such as `ppg,apw+bcg,ppg+apw+bcg`.
+    #[arg(long, default_value = "all")]
+    pub combos: String,
+    /// `paper`, `device` or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub config: String,
+    /// Training seeds per combination (seed k = train.seed + k).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Override of `train.max_epochs`.
+    #[arg(long)]
+    pub max_epochs: Option<usize>,
+    /// Run directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `run.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// Dataset path as given.
+    pub dataset: String,
+    /// Dataset simulator / preset / prior seed / records.
+    pub dataset_identity: (String, String, u64, u64),
+    /// Configuration name.
+    pub config: String,
+    /// Combinations trained.
+    pub combos: Vec<Combo>,
+    /// Seeds per combination.
+    pub seeds: u64,
+    /// Usable training records.
+    pub n_train: usize,
+    /// Usable validation records.
+    pub n_val: usize,
+    /// Usable test records (left for evaluation).
+    pub n_test: usize,
+    /// Failed simulations per subset and kind (excluded).
+    pub failed: BTreeMap<String, BTreeMap<String, u64>>,
+    /// Train/validation records dropped by a preprocessing check.
+    pub rejected_preprocessing: usize,
+    /// Validation window offset.
+    pub eval_offset: u64,
+    /// Largest offset (training offsets are uniform on `0..=max_offset`).
+    pub max_offset: u64,
+}
+
+/// Model directory of (combo, seed index) inside a run.
+pub fn model_dir(run: &Path, combo: &Combo, k: u64) -> PathBuf {
+    run.join(combo.name()).join(format!("seed{k}"))
+}
+
+/// Runs `cardiotwin train`.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    let mut cfg = NpeConfig::resolve(&args.config)?;
+    if let Some(e) = args.max_epochs {
+        cfg.train.max_epochs = e;
+    }
+    cfg.validate()?;
+    let combos = Combo::parse_list(&args.combos)?;
+    if args.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let outcomes = train_run(
+        &args.dataset,
+        &combos,
+        &cfg,
+        args.seeds,
+        &args.out,
+        !args.quiet,
+    )?;
+    println!(
+        "{:<14} {:>5} {:>7} {:>10} {:>10} {:>8}",
+        "combo", "seed", "epochs", "best val", "train", "s/epoch"
+    );
+    for o in &outcomes {
+        println!(
+            "{:<14} {:>5} {:>7} {:>10.4} {:>10.4} {:>8.2}",
+            o.combo.name(),
+            o.seed,
+            o.epochs,
+            o.best_val_loss,
+            o.train_loss_at_best,
+            o.seconds_per_epoch
+        );
+    }
+    println!("run directory: {}", args.out.display());
+    Ok(())
+}
+
+/// Trains every (combo, seed) into `out` (library form of the command).
+pub fn train_run(
+    dataset: &Path,
+    combos: &[Combo],
+    cfg: &NpeConfig,
+    seeds: u64,
+    out: &Path,
+    progress: bool,
+) -> Result<Vec<TrainOutcome>> {
+    let m = read_manifest(dataset)?;
+    if !m.complete() {
+        bail!(
+            "{}: dataset is incomplete (resume its generation first)",
+            dataset.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let split_path = out.join("split.json");
+    let split = if split_path.is_file() {
+        let s = Split::read(&split_path)?;
+        if s.seed != cfg.data.split_seed || s.n_records != m.n {
+            bail!(
+                "{}: split is for seed {} over {} records, not seed {} over {}; use a new run directory",
+                split_path.display(),
+                s.seed,
+                s.n_records,
+                cfg.data.split_seed,
+                m.n
+            );
+        }
+        s
+    } else {
+        let s = Split::make(dataset, &cfg.data)?;
+        s.write(&split_path)?;
+        s
+    };
+    let kinds: Vec<SignalKind> = SignalKind::ALL
+        .into_iter()
+        .filter(|k| combos.iter().any(|c| c.signals().contains(k)))
+        .collect();
+    let data = TrainData::prepare(dataset, &split, &kinds, cfg)?;
+    let info = RunInfo {
+        dataset: dataset.display().to_string(),
+        dataset_identity: (m.simulator.clone(), m.preset.clone(), m.seed, m.n),
+        config: cfg.name.clone(),
+        combos: combos.to_vec(),
+        seeds,
+        n_train: data.train_rows.len(),
+        n_val: data.val_rows.len(),
+        n_test: split.test.len(),
+        failed: split.failed.clone(),
+        rejected_preprocessing: data.records.rejected.len(),
+        eval_offset: data.eval_offset,
+        max_offset: data.records.max_offset,
+    };
+    let run_json = out.join("run.json");
+    if run_json.is_file() {
+        let text = std::fs::read_to_string(&run_json)
+            .with_context(|| format!("cannot read {}", run_json.display()))?;
+        let prev: RunInfo = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not valid", run_json.display()))?;
+        if prev.dataset_identity != info.dataset_identity {
+            bail!(
+                "{}: run was made from another dataset; use a new run directory",
+                out.display()
+            );
+        }
+    }
+    std::fs::write(&run_json, serde_json::to_string_pretty(&info)? + "\n")
+        .with_context(|| format!("cannot write {}", run_json.display()))?;
+    std::fs::write(out.join("config.toml"), cfg.to_toml()?)
+        .with_context(|| format!("cannot write {}", out.join("config.toml").display()))?;
+    eprintln!(
+        "train: {} training / {} validation records ({} test held out; {} failed simulations and {} preprocessing rejects excluded)",
+        info.n_train,
+        info.n_val,
+        info.n_test,
+        split.failed.values().flat_map(|m| m.values()).sum::<u64>(),
+        info.rejected_preprocessing
+    );
+    let opts = TrainOptions {
+        max_epochs: None,
+        progress,
+        stop_after: None,
+    };
+    let mut outcomes = Vec::new();
+    let mut summary: BTreeMap<String, BTreeMap<String, TrainOutcome>> = BTreeMap::new();
+    let metrics_path = out.join("metrics.json");
+    for combo in combos {
+        for k in 0..seeds {
+            let seed = cfg.train.seed + k;
+            let dir = model_dir(out, combo, k);
+            let o = train_model(&data, combo, cfg, seed, &dir, &opts)
+                .with_context(|| format!("training {combo} seed {seed}"))?;
+            eprintln!(
+                "train: {combo} seed {seed}: {} epochs, best validation loss {:.4} at epoch {}, {:.2} s/epoch",
+                o.epochs, o.best_val_loss, o.best_epoch, o.seconds_per_epoch
+            );
+            summary
+                .entry(combo.name())
+                .or_default()
+                .insert(format!("seed{k}"), o.clone());
+            std::fs::write(
+                &metrics_path,
+                serde_json::to_string_pretty(&summary)? + "\n",
+            )
+            .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+            outcomes.push(o);
+        }
+    }
+    Ok(outcomes)
+}

@@ -1,0 +1,554 @@
+//! NPE configuration: the embedding CNN, the flow, training and data handling.
+//!
+//! Two presets ([`NpeConfig::paper`], [`NpeConfig::device`]) and TOML files
+//! (`[embedding]`, `[flow]`, `[train]`, `[data]` tables; every field optional, missing
+//! ones take the `paper` value). `XConfig::init(device, rng)` builds module `X`.
+
+use anyhow::{Context, Result, bail};
+use cardiotwin_shared::SignalKind;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// One signal combination (the model's inputs), in canonical order ppg, apw, bcg.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Combo {
+    signals: Vec<SignalKind>,
+}
+
+/// Canonical rank of a signal inside a combination name (ppg, apw, bcg).
+fn rank(kind: SignalKind) -> u8 {
+    match kind {
+        SignalKind::Ppg => 0,
+        SignalKind::Apw => 1,
+        SignalKind::Bcg => 2,
+    }
+}
+
+impl Combo {
+    /// The paper's seven combinations, in the paper's table order.
+    pub const ALL_NAMES: [&'static str; 7] = [
+        "ppg",
+        "apw",
+        "bcg",
+        "apw+bcg",
+        "ppg+apw",
+        "ppg+bcg",
+        "ppg+apw+bcg",
+    ];
+
+    /// All seven combinations.
+    pub fn all() -> Vec<Combo> {
+        Self::ALL_NAMES
+            .iter()
+            .filter_map(|n| Combo::parse(n).ok())
+            .collect()
+    }
+
+    /// Parses `ppg+apw` (any order; duplicates and unknown names are errors).
+    pub fn parse(name: &str) -> Result<Combo> {
+        let mut signals = Vec::new();
+        for part in name.split('+') {
+            let part = part.trim();
+            let Some(kind) = SignalKind::from_name(part) else {
+                bail!("unknown signal '{part}' in combination '{name}' (expected ppg, apw, bcg)");
+            };
+            if signals.contains(&kind) {
+                bail!("signal '{part}' appears twice in combination '{name}'");
+            }
+            signals.push(kind);
+        }
+        if signals.is_empty() {
+            bail!("empty signal combination");
+        }
+        signals.sort_by_key(|k| rank(*k));
+        Ok(Combo { signals })
+    }
+
+    /// Parses `all` or a comma-separated list of combinations.
+    pub fn parse_list(spec: &str) -> Result<Vec<Combo>> {
+        if spec.trim() == "all" {
+            return Ok(Self::all());
+        }
+        let mut out: Vec<Combo> = Vec::new();
+        for item in spec.split(',').filter(|s| !s.trim().is_empty()) {
+            let c = Combo::parse(item)?;
+            if !out.contains(&c) {
+                out.push(c);
+            }
+        }
+        if out.is_empty() {
+            bail!("no signal combination in '{spec}'");
+        }
+        Ok(out)
+    }
+
+    /// The signals, in model input order.
+    pub fn signals(&self) -> &[SignalKind] {
+        &self.signals
+    }
+
+    /// Canonical name (`ppg+apw+bcg`), also the run sub-directory name.
+    pub fn name(&self) -> String {
+        self.signals
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join("+")
+    }
+}
+
+impl std::fmt::Display for Combo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name())
+    }
+}
+
+impl Serialize for Combo {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Combo {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Combo::parse(&s).map_err(serde::de::Error::custom)
+    }
+}
+
+/// Per-signal CNN (paper §II.G; DESIGN.md): kernel-3, unpadded convolutions with ReLU,
+/// a max-pool after `pool_after` convolutions, features flattened channel-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EmbeddingConfig {
+    /// Output channels of each convolution.
+    pub channels: Vec<usize>,
+    /// Stride of each convolution.
+    pub strides: Vec<usize>,
+    /// Kernel size of every convolution.
+    pub kernel: usize,
+    /// The max-pool comes after this many convolutions.
+    pub pool_after: usize,
+    /// Max-pool kernel (stride = kernel, as PyTorch's default).
+    pub pool_kernel: usize,
+    /// Optional linear projection of the concatenated features to this context size.
+    pub context: Option<usize>,
+}
+
+impl Default for EmbeddingConfig {
+    fn default() -> Self {
+        Self {
+            channels: vec![40, 40, 40, 20, 10],
+            strides: vec![2, 2, 2, 1, 1],
+            kernel: 3,
+            pool_after: 3,
+            pool_kernel: 3,
+            context: None,
+        }
+    }
+}
+
+impl EmbeddingConfig {
+    /// Length of the feature map after every layer for an input of `len` samples.
+    pub fn output_len(&self, len: usize) -> Result<usize> {
+        let mut l = len;
+        for (i, &s) in self.strides.iter().enumerate() {
+            if i == self.pool_after {
+                l /= self.pool_kernel.max(1);
+            }
+            if l < self.kernel {
+                bail!("embedding: input of {len} samples is too short for layer {i}");
+            }
+            l = (l - self.kernel) / s + 1;
+        }
+        if self.pool_after >= self.strides.len() {
+            l /= self.pool_kernel.max(1);
+        }
+        if l == 0 {
+            bail!("embedding: input of {len} samples leaves no features");
+        }
+        Ok(l)
+    }
+
+    /// Features per signal (last channels × output length) for a window of `len`.
+    pub fn features_per_signal(&self, len: usize) -> Result<usize> {
+        Ok(self.channels.last().copied().unwrap_or(0) * self.output_len(len)?)
+    }
+
+    /// Checks the shapes.
+    pub fn validate(&self) -> Result<()> {
+        if self.channels.is_empty() || self.channels.len() != self.strides.len() {
+            bail!("embedding: channels and strides must be non-empty and of equal length");
+        }
+        if self.kernel == 0 || self.strides.contains(&0) || self.channels.contains(&0) {
+            bail!("embedding: kernel, strides and channels must be positive");
+        }
+        if self.pool_kernel == 0 {
+            bail!("embedding: pool_kernel must be positive");
+        }
+        if self.context == Some(0) {
+            bail!("embedding: context size must be positive");
+        }
+        self.output_len(cardiotwin_shared::WINDOW_LEN)?;
+        Ok(())
+    }
+}
+
+/// Hidden-layer non-linearity of the MADE conditioners.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// max(0, x) (int8-friendly; nflows' default).
+    Relu,
+    /// tanh (sbi's MAF default).
+    Tanh,
+}
+
+/// How the variables are reordered between autoregressive transforms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Permutation {
+    /// Reverse the order (Papamakarios et al. 2017).
+    Reverse,
+    /// A seeded random permutation per transform (sbi's default).
+    Random,
+}
+
+/// Masked autoregressive flow (affine MADE transforms, standard-normal base).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FlowConfig {
+    /// Number of autoregressive transforms.
+    pub transforms: usize,
+    /// Hidden layer widths of each MADE conditioner.
+    pub hidden: Vec<usize>,
+    /// Hidden non-linearity.
+    pub activation: Activation,
+    /// Bound B of the log-scale: α = B·tanh(a/B) (soft clamp; scale ∈ (e^−B, e^B)).
+    pub log_scale_bound: f64,
+    /// Reordering between transforms.
+    pub permutation: Permutation,
+    /// Zero-initialise each conditioner's output layer, so the untrained flow is the
+    /// identity and its density the standard normal.
+    pub zero_init_output: bool,
+}
+
+impl Default for FlowConfig {
+    fn default() -> Self {
+        Self {
+            transforms: 5,
+            hidden: vec![200, 200, 200],
+            activation: Activation::Relu,
+            log_scale_bound: 3.0,
+            permutation: Permutation::Reverse,
+            zero_init_output: true,
+        }
+    }
+}
+
+impl FlowConfig {
+    /// Checks the shapes.
+    pub fn validate(&self) -> Result<()> {
+        if self.transforms == 0 {
+            bail!("flow: at least one transform");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            bail!("flow: at least one hidden layer, all of positive width");
+        }
+        if !(self.log_scale_bound.is_finite() && self.log_scale_bound > 0.0) {
+            bail!("flow: log_scale_bound must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// PyTorch's `ReduceLROnPlateau` threshold modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ThresholdMode {
+    /// Better means below best·(1 − threshold).
+    Rel,
+    /// Better means below best − threshold.
+    Abs,
+}
+
+/// `ReduceLROnPlateau` on the validation loss (mode min), PyTorch semantics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlateauConfig {
+    /// Multiplier on a plateau.
+    pub factor: f64,
+    /// Epochs without improvement tolerated before reducing.
+    pub patience: usize,
+    /// Improvement threshold.
+    pub threshold: f64,
+    /// `rel` or `abs`.
+    pub threshold_mode: ThresholdMode,
+    /// Epochs to wait after a reduction.
+    pub cooldown: usize,
+    /// Lower bound on the learning rate.
+    pub min_lr: f64,
+    /// Reductions smaller than this are ignored.
+    pub eps: f64,
+}
+
+impl Default for PlateauConfig {
+    fn default() -> Self {
+        Self {
+            factor: 0.5,
+            patience: 8,
+            threshold: 1e-4,
+            threshold_mode: ThresholdMode::Rel,
+            cooldown: 0,
+            min_lr: 1e-6,
+            eps: 1e-8,
+        }
+    }
+}
+
+/// Optimisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Initial learning rate (Adam).
+    pub lr: f64,
+    /// Adam β₁.
+    pub beta1: f64,
+    /// Adam β₂.
+    pub beta2: f64,
+    /// Adam ε (PyTorch's default 1e-8; burn's default is 1e-5).
+    pub eps: f64,
+    /// Mini-batch size.
+    pub batch_size: usize,
+    /// Upper bound on epochs.
+    pub max_epochs: usize,
+    /// Early stopping: epochs without a new best validation loss (sbi: 20).
+    pub patience: usize,
+    /// Global gradient-norm clipping (sbi: 5.0); `None` disables it.
+    pub clip_max_norm: Option<f64>,
+    /// Learning-rate schedule on plateaus.
+    pub plateau: PlateauConfig,
+    /// Write a resumable checkpoint every this many epochs.
+    pub checkpoint_every: usize,
+    /// Base seed; training seed k uses `seed + k`.
+    pub seed: u64,
+    /// Batch size for validation / inference passes.
+    pub eval_batch_size: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            batch_size: 128,
+            max_epochs: 5000,
+            patience: 20,
+            clip_max_norm: Some(5.0),
+            plateau: PlateauConfig::default(),
+            checkpoint_every: 1,
+            seed: 0,
+            eval_batch_size: 512,
+        }
+    }
+}
+
+/// Which biomarkers are log-transformed before z-scoring.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogMode {
+    /// Positive columns whose skewness the log reduces (and is > 0.5 before).
+    Auto,
+    /// None.
+    None,
+    /// Exactly `log_list`.
+    List,
+}
+
+/// Dataset handling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DataConfig {
+    /// Seed of the train/validation/test split (the same for every training seed
+    /// and combination, so all models share one test set).
+    pub split_seed: u64,
+    /// Fraction of records for validation.
+    pub val_fraction: f64,
+    /// Fraction of records for the test set (never loaded by training).
+    pub test_fraction: f64,
+    /// Fixed window offset (model-rate samples) for validation/test; `None` = the
+    /// largest offset the records allow (filters settled longest).
+    pub eval_offset: Option<u64>,
+    /// Biomarker log transform.
+    pub log_mode: LogMode,
+    /// Biomarker keys for `log_mode = "list"`.
+    pub log_list: Vec<String>,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self {
+            split_seed: 0,
+            val_fraction: 0.1,
+            test_fraction: 0.1,
+            eval_offset: None,
+            log_mode: LogMode::Auto,
+            log_list: Vec::new(),
+        }
+    }
+}
+
+/// Everything that defines one NPE model and its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NpeConfig {
+    /// Preset or file name, for reports.
+    pub name: String,
+    /// Per-signal CNN.
+    pub embedding: EmbeddingConfig,
+    /// Posterior flow.
+    pub flow: FlowConfig,
+    /// Optimisation.
+    pub train: TrainConfig,
+    /// Data handling.
+    pub data: DataConfig,
+}
+
+impl Default for NpeConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl NpeConfig {
+    /// The paper's setup: the CNN of §II.G, features concatenated without
+    /// projection, 5 MADE transforms with three hidden layers of 200.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            embedding: EmbeddingConfig::default(),
+            flow: FlowConfig::default(),
+            train: TrainConfig::default(),
+            data: DataConfig::default(),
+        }
+    }
+
+    /// Wearable-sized: the same CNNs, a 48-wide linear context projection, 5 MADE
+    /// transforms with two hidden layers of 64 (~142 k weights: ≤ 256 KB as int8).
+    pub fn device() -> Self {
+        Self {
+            name: "device".into(),
+            embedding: EmbeddingConfig {
+                context: Some(48),
+                ..EmbeddingConfig::default()
+            },
+            flow: FlowConfig {
+                hidden: vec![64, 64],
+                ..FlowConfig::default()
+            },
+            train: TrainConfig::default(),
+            data: DataConfig::default(),
+        }
+    }
+
+    /// `paper`, `device` or a TOML file.
+    pub fn resolve(spec: &str) -> Result<Self> {
+        match spec {
+            "paper" => Ok(Self::paper()),
+            "device" => Ok(Self::device()),
+            path => Self::from_file(Path::new(path)),
+        }
+    }
+
+    /// Reads a TOML file (missing fields take the `paper` values).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read NPE config {}", path.display()))?;
+        let mut cfg: NpeConfig = toml::from_str(&text)
+            .with_context(|| format!("{} is not a valid NPE config", path.display()))?;
+        if cfg.name.is_empty() || cfg.name == "paper" {
+            cfg.name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "custom".into());
+        }
+        cfg.validate()
+            .with_context(|| format!("invalid NPE config {}", path.display()))?;
+        Ok(cfg)
+    }
+
+    /// TOML text of this configuration.
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).context("cannot serialise the NPE config")
+    }
+
+    /// Checks every section.
+    pub fn validate(&self) -> Result<()> {
+        self.embedding.validate()?;
+        self.flow.validate()?;
+        let t = &self.train;
+        if !(t.lr > 0.0 && t.lr.is_finite()) || t.batch_size == 0 || t.eval_batch_size == 0 {
+            bail!("train: lr, batch_size and eval_batch_size must be positive");
+        }
+        if t.max_epochs == 0 || t.checkpoint_every == 0 {
+            bail!("train: max_epochs and checkpoint_every must be positive");
+        }
+        if !(0.0..1.0).contains(&t.plateau.factor) {
+            bail!("train.plateau: factor must be in [0, 1)");
+        }
+        if let Some(c) = t.clip_max_norm
+            && !(c > 0.0 && c.is_finite())
+        {
+            bail!("train: clip_max_norm must be positive");
+        }
+        let d = &self.data;
+        if !(0.0..1.0).contains(&d.val_fraction)
+            || !(0.0..1.0).contains(&d.test_fraction)
+            || d.val_fraction + d.test_fraction >= 1.0
+        {
+            bail!("data: val_fraction and test_fraction must be in [0, 1) and sum below 1");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn combos_parse_and_canonicalise() {
+        let all = Combo::all();
+        assert_eq!(all.len(), 7);
+        let names: Vec<String> = all.iter().map(|c| c.name()).collect();
+        assert_eq!(names, Combo::ALL_NAMES.to_vec());
+        assert_eq!(
+            Combo::parse("bcg+ppg").map(|c| c.name()).ok(),
+            Some("ppg+bcg".into())
+        );
+        assert!(Combo::parse("ppg+ppg").is_err());
+        assert!(Combo::parse("ecg").is_err());
+        assert_eq!(
+            Combo::parse_list("ppg, apw+bcg").map(|v| v.len()).ok(),
+            Some(2)
+        );
+    }
+
+    #[test]
+    fn paper_cnn_gives_380_features_and_toml_round_trips() {
+        let e = EmbeddingConfig::default();
+        assert_eq!(e.output_len(1024).ok(), Some(38));
+        assert_eq!(e.features_per_signal(1024).ok(), Some(380));
+        for cfg in [NpeConfig::paper(), NpeConfig::device()] {
+            assert!(cfg.validate().is_ok());
+            let text = cfg.to_toml().expect("serialise");
+            let back: NpeConfig = toml::from_str(&text).expect("parse");
+            assert_eq!(back, cfg);
+        }
+        let partial: NpeConfig = toml::from_str("[flow]\ntransforms = 2\n").expect("partial");
+        assert_eq!(partial.flow.transforms, 2);
+        assert_eq!(partial.flow.hidden, vec![200, 200, 200]);
+    }
+}

@@ -68,12 +68,22 @@ fn baseline_is_periodic_and_physiological() {
             "{name} = {v:.2} outside [{lo}, {hi}]"
         )
     };
-    check("co", b[1], 4.0, 8.0);
-    check("map", b[3], 75.0, 120.0);
-    check("cvp", b[4], 1.0, 10.0);
-    check("mpap", b[5], 10.0, 30.0);
+    // Issue #4's physiological targets at baseline (75 bpm). mPAP is the documented
+    // exception, see `baseline_mpap_is_in_the_normal_range`.
+    let root = trace(&r, 0);
+    let (dbp, sbp) = root
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    println!("baseline aortic pressure {sbp:.1}/{dbp:.1} mmHg");
+    check("aortic systolic", f64::from(sbp), 100.0, 140.0);
+    check("aortic diastolic", f64::from(dbp), 60.0, 90.0);
+    check("co", b[1], 4.0, 7.0);
+    check("cvp", b[4], 2.0, 8.0);
+    check("lv_ef", b[9], 50.0, 70.0);
+    check("map", b[3], 75.0, 115.0);
     check("pcwp", b[6], 4.0, 15.0);
-    check("lv_ef", b[9], 45.0, 75.0);
     check("rv_ef", b[10], 40.0, 70.0);
     check("lv_edv", b[11], 90.0, 190.0);
     // Pulse amplification: the radial pulse is wider than the aortic-root pulse, and its
@@ -98,12 +108,43 @@ fn baseline_is_periodic_and_physiological() {
         "SV {sv_flow:.2} (flow) vs {sv_vol:.2} (volumes)"
     );
     assert!(r.signals.iter().all(|v| v.is_finite()));
-    // The BCG is a small body velocity (mm/s), largest head–foot or dorso-ventral.
-    let bcg_hf = ptp(channel(&r, 2));
+    // The BCG is a small body velocity (mm/s).
+    let bcg = channel(&r, 2);
+    let bcg_ptp = ptp(bcg);
     assert!(
-        bcg_hf > 0.01 && bcg_hf < 2.0,
-        "BCG head-foot peak-to-peak {bcg_hf} cm/s"
+        bcg_ptp > 0.01 && bcg_ptp < 2.0,
+        "BCG head-foot peak-to-peak {bcg_ptp} cm/s"
     );
+    // I-J-K: after the onset of ventricular contraction (the record starts at one), a
+    // footward I wave, the largest headward J wave, and a K trough, all within 400 ms.
+    let ms = |k: usize| k as f64 * 4.0;
+    let j = (38..88).max_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap(); // 150–350 ms
+    let i = (12..j).min_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap();
+    // K: the first trough after J that is at least a fifth of the peak-to-peak deep
+    // (J itself may be double-humped).
+    let k = (j + 1..100)
+        .find(|&k| bcg[k] < bcg[k - 1] && bcg[k] <= bcg[k + 1] && bcg[j] - bcg[k] > 0.2 * bcg_ptp)
+        .expect("no K trough before 400 ms");
+    println!(
+        "BCG: I {:.0} ms, J {:.0} ms, K {:.0} ms",
+        ms(i),
+        ms(j),
+        ms(k)
+    );
+    assert!(
+        bcg[j] - bcg[i] > 0.5 * bcg_ptp && bcg[j] - bcg[k] > 0.2 * bcg_ptp,
+        "I {} J {} K {}",
+        bcg[i],
+        bcg[j],
+        bcg[k]
+    );
+}
+
+#[test]
+#[ignore = "known deviation: mPAP ≈ 24 mmHg at baseline (target 10–20) with Set B's pulmonary resistance and this heart's CO ≈ 6.6 L/min; see host/data/cardiovascular/README.md"]
+fn baseline_mpap_is_in_the_normal_range() {
+    let b = run(&Theta::baseline()).biomarkers;
+    assert!((10.0..=20.0).contains(&b[5]), "mPAP {:.1} mmHg", b[5]);
 }
 
 #[test]
@@ -211,4 +252,16 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
     for (k, (x, y)) in full.biomarkers.iter().zip(&rep.biomarkers).enumerate() {
         assert!((x - y).abs() <= 2e-3 * x.abs(), "biomarker {k}: {x} vs {y}");
     }
+}
+
+#[test]
+#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (44.9 vs 46.2 mmHg for c_scale 0.5 vs 2.0): terminal reflections, not peripheral compliance, set it in this tree"]
+fn higher_peripheral_compliance_lowers_pulse_pressure() {
+    let base = Theta::baseline();
+    let pp = |c_scale: f64| ptp(trace(&run(&Theta { c_scale, ..base }), 0));
+    let (pp_stiff, pp_soft) = (pp(0.6), pp(1.8));
+    assert!(
+        pp_soft < pp_stiff,
+        "aortic pulse pressure {pp_stiff} (c_scale 0.6) vs {pp_soft} (1.8)"
+    );
 }

@@ -17,23 +17,19 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn generate(out: &Path, extra: &[&str]) -> std::process::Output {
-    Command::new(bin())
-        .args([
-            "dataset",
-            "generate",
-            "--preset",
-            "toy",
-            "--seed",
-            "11",
-            "--shard-size",
-            "100",
-            "--jobs",
-            "2",
-        ])
+/// `cardiotwin dataset generate` on the toy preset with the tests' fixed settings.
+fn generate_command(out: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(bin());
+    c.args(["dataset", "generate", "--preset", "toy", "--seed", "11"])
+        .args(["--shard-size", "100", "--jobs", "2"])
         .arg("--out")
         .arg(out)
-        .args(extra)
+        .args(extra);
+    c
+}
+
+fn generate(out: &Path, extra: &[&str]) -> std::process::Output {
+    generate_command(out, extra)
         .output()
         .expect("run cardiotwin")
 }
@@ -87,23 +83,7 @@ fn killed_runs_resume_to_exactly_the_uninterrupted_dataset() {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         let after = Duration::from_millis(150 + (state >> 33) % 1200);
-        let mut child = Command::new(bin())
-            .args([
-                "dataset",
-                "generate",
-                "--preset",
-                "toy",
-                "--seed",
-                "11",
-                "--shard-size",
-                "100",
-                "--jobs",
-                "2",
-                "--n",
-                n,
-            ])
-            .arg("--out")
-            .arg(&resumed)
+        let mut child = generate_command(&resumed, &["--n", n])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()

@@ -146,6 +146,7 @@ impl ClosedLoop {
             .with_hr(theta.hr)
             .with_lv_ees_mmhg_per_ml(theta.lv_ees);
         let p_fill = heart_params.initial.mean_filling_pressure;
+        let heart_params_copy = heart_params.clone();
         let heart = Circulation0d::new_coupled(heart_params).context("0D circulation")?;
         let (p_sup, p_inf) = heart.venous_outlet_pressures();
         let blood = Blood {
@@ -223,7 +224,94 @@ impl ClosedLoop {
             rr: 60.0 / theta.hr,
         };
         s.exchange_pressures();
+        s.warm_start(&heart_params_copy)?;
         Ok(s)
+    }
+
+    /// The good initial state (every preset uses it, so presets differ only in their
+    /// numerics): the blood volume is that of the whole circulation at rest at the mean
+    /// filling pressure; it is distributed as in the periodic state of the same 0D loop
+    /// closed by a lumped equivalent of the tree (its parallel terminal resistances to
+    /// the upper and lower body, its total compliance, its inlet impedance). The tree
+    /// starts at rest at that loop's arterial pressure; the venous nodes absorb the
+    /// (small) volume difference in proportion to their compliance. This removes most of
+    /// the slow venous/pulmonary redistribution the 1D loop would otherwise simulate.
+    fn warm_start(&mut self, heart_params: &CirculationParams) -> Result<()> {
+        use crate::circulation::params::LumpedArteriesParams;
+        use StateIndex as S;
+        let v_target = self.total_volume()?;
+        let g = |ks: &[usize]| {
+            ks.iter()
+                .map(|&k| {
+                    let w = &self.net.windkessels[k];
+                    1.0 / (w.r1 + w.r2)
+                })
+                .sum::<f64>()
+        };
+        let (g_sup, g_inf) = (g(&self.upper), g(&self.lower));
+        let c_tree: f64 = self.net.windkessels.iter().map(|w| w.c).sum::<f64>()
+            + self
+                .net
+                .vessels
+                .iter()
+                .map(|v| {
+                    let a = v.area();
+                    let n = a.len();
+                    (0..n)
+                        .map(|i| {
+                            let end = if i == 0 || i == n - 1 { 0.5 } else { 1.0 };
+                            end * v.dx / v.dp_da(i, a[i])
+                        })
+                        .sum::<f64>()
+                })
+                .sum::<f64>();
+        let inlet = &self.net.vessels[self.net.inlet_vessel];
+        let a0 = inlet.a0(0);
+        let zc = inlet.rho() * inlet.wave_speed(0, a0) / a0;
+        let mut lp = heart_params.clone();
+        lp.lumped = LumpedArteriesParams {
+            zc,
+            c: c_tree,
+            r_superior: 1.0 / g_sup,
+            r_inferior: 1.0 / g_inf,
+        };
+        let mut lumped = Circulation0d::new(lp).context("lumped pre-run")?;
+        lumped
+            .run_to_periodic_steady_state(WARM_DT, WARM_MAX_CYCLES, WARM_TOL)
+            .context("lumped pre-run")?;
+        let mut y = *lumped.state();
+        let p_art = y[S::V_ART] / c_tree;
+        y[S::V_ART] = 0.0;
+        y[S::AV_INT] = 0.0;
+        self.net.set_uniform_pressure(p_art)?;
+        let heart = self
+            .net
+            .inlet_mut::<Circulation0d>()
+            .context("the inlet is not the 0D circulation")?;
+        heart.set_state(y);
+        self.exchange_pressures();
+        let dv = v_target - self.total_volume()?;
+        let heart = self
+            .net
+            .inlet_mut::<Circulation0d>()
+            .context("the inlet is not the 0D circulation")?;
+        let p = heart.params().clone();
+        let c_ven: f64 = p
+            .superior
+            .stages
+            .iter()
+            .chain(p.inferior.stages.iter())
+            .map(|st| st.c)
+            .sum();
+        for (k, st) in p.superior.stages.iter().enumerate() {
+            y[S::SUP_V + k] += dv * st.c / c_ven;
+        }
+        for (k, st) in p.inferior.stages.iter().enumerate() {
+            y[S::INF_V + k] += dv * st.c / c_ven;
+        }
+        heart.set_state(y);
+        self.exchange_pressures();
+        Ok(())
     }
 
     /// RR interval, s.
@@ -365,6 +453,13 @@ impl ClosedLoop {
         Ok(zero_d + one_d + wk)
     }
 }
+
+/// Step of the lumped pre-run, s (RK4; the 0D loop alone is smooth at this step).
+const WARM_DT: f64 = 2e-4;
+/// Cycle cap of the lumped pre-run.
+const WARM_MAX_CYCLES: u64 = 400;
+/// Relative cycle-to-cycle change at which the lumped pre-run stops.
+const WARM_TOL: f64 = 1e-5;
 
 /// Kinematic viscosity used by the simulator, cm²/s. The paper prints 4.43 cm²/s, about
 /// 100× blood's; we take 0.0443 cm²/s (4.43 mm²/s), see `host/data/network55/README.md`.

@@ -1,8 +1,9 @@
 //! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
 //! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) at dx 0.5 cm, stop when the
-//! APW and LV volume change by less than 0.02 mmHg / 0.02 mL RMS from one cycle to the
-//! next, then record one cycle and repeat it; `quick` = `fast` at dx 1 cm and 0.05
-//! tolerances, for demos and CI.
+//! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS from one cycle to the
+//! next (or have stopped falling below 5× that; at most 100 cycles), then record one
+//! cycle and repeat it; `quick` = `fast` at dx 1 cm, 0.1 tolerances and 60 cycles, for
+//! demos and CI.
 //!
 //! Why dx 0.5 cm for `fast`: against `paper` on the baseline, the biomarker and signal
 //! differences do not shrink below dx 0.5 (0.5 / 0.25 / 0.1 cm all give the same
@@ -57,10 +58,10 @@ impl Preset {
                 dx: 0.5,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
-                cycles_max: 60,
+                cycles_max: 100,
                 fixed_cycles: false,
-                tol_mmhg: 0.02,
-                tol_ml: 0.02,
+                tol_mmhg: 0.05,
+                tol_ml: 0.05,
                 replicate_cycle: true,
             },
             "quick" => Self {

@@ -43,6 +43,31 @@ pub struct ClosedLoopRun {
     pub wall_s: f64,
 }
 
+/// Periodic when the last cycle-to-cycle change is below the tolerances, or when it
+/// has stopped falling at a level below 5× them: the valves' opening and closing on the
+/// variable CFL step leave a small non-periodic floor (~0.03 mmHg) that more cycles do
+/// not remove, so waiting for it is wasted time, not accuracy.
+fn periodic(history: &[[f64; 2]], preset: &Preset) -> bool {
+    let Some(&[a, v]) = history.last() else {
+        return false;
+    };
+    if a < preset.tol_mmhg && v < preset.tol_ml {
+        return true;
+    }
+    const WINDOW: usize = 5;
+    if history.len() < 12 || a >= 5.0 * preset.tol_mmhg || v >= 5.0 * preset.tol_ml {
+        return false;
+    }
+    let recent = &history[history.len() - WINDOW..];
+    let flat = |k: usize| {
+        let (lo, hi) = recent.iter().fold((f64::INFINITY, 0.0f64), |(l, h), c| {
+            (l.min(c[k]), h.max(c[k]))
+        });
+        hi <= 1.1 * lo
+    };
+    flat(0) && flat(1)
+}
+
 fn rms(a: &[f64], b: &[f64]) -> f64 {
     (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len().max(1) as f64).sqrt()
 }
@@ -61,6 +86,7 @@ pub fn simulate(
     let mut cycles = 0usize;
     let mut converged = false;
     let mut last_change = [f64::NAN; 2];
+    let mut history: Vec<[f64; 2]> = Vec::new();
     while cycles < preset.cycles_max {
         let start = cycles as f64 * rr;
         let (mut apw, mut vlv) = (Vec::with_capacity(PHASES), Vec::with_capacity(PHASES));
@@ -90,11 +116,8 @@ pub fn simulate(
             last_change = [rms(&apw, pa), rms(&vlv, pv)];
         }
         progress(cycles, last_change[0]);
-        if !preset.fixed_cycles
-            && cycles >= preset.cycles_min
-            && last_change[0] < preset.tol_mmhg
-            && last_change[1] < preset.tol_ml
-        {
+        history.push(last_change);
+        if !preset.fixed_cycles && cycles >= preset.cycles_min && periodic(&history, preset) {
             converged = true;
             break;
         }

@@ -10,7 +10,9 @@ use super::vessel::Vessel;
 /// Most vessels that may meet at one junction.
 pub const MAX_MEMBERS: usize = 8;
 const NEWTON_MAX: usize = 30;
-const NEWTON_TOL: f64 = 1e-13;
+// Relative Newton step at which a junction counts as solved: far below anything
+// physical, but above the ~1e-13 round-off floor that large areas can stagnate at.
+const NEWTON_TOL: f64 = 1e-11;
 
 /// Which pressure is continuous across a junction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]

@@ -14,8 +14,14 @@ pub mod circulation;
 pub mod closedloop;
 /// Simulation datasets: generation, manifest, shards, info, merge, plots.
 pub mod dataset;
+/// Evaluation on the held-out test set: coverage/MACE, R², widths, SBC, TARP,
+/// contraction; the paper's Tables 2–3 and Figures 3–5; `report.md`.
+pub mod eval;
 /// Neural posterior estimation with burn: CNN embeddings + masked autoregressive flow.
 pub mod npe;
 pub mod preprocess_cmd;
+/// `cardiotwin reproduce`: dataset → training → evaluation → report in one resumable
+/// command.
+pub mod reproduce;
 pub mod signal_io;
 pub mod sim;

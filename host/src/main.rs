@@ -29,6 +29,12 @@ enum Command {
     /// Train neural posterior estimators (CNN embedding + MAF) for signal combinations
     /// and seeds into one run directory (resumable).
     Train(cardiotwin::npe::cli::TrainArgs),
+    /// Evaluate every model of a training run on its held-out test set: coverage,
+    /// MACE, R², interval widths, SBC, TARP, contraction; figures and report.md.
+    Evaluate(cardiotwin::eval::cli::EvaluateArgs),
+    /// The whole pipeline in one resumable command: dataset → training (7 combinations)
+    /// → evaluation → report.
+    Reproduce(cardiotwin::reproduce::ReproduceArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,6 +46,8 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => cardiotwin::closedloop::cli::run(&args),
         Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
         Command::Train(args) => cardiotwin::npe::cli::run(&args),
+        Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),
+        Command::Reproduce(args) => cardiotwin::reproduce::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

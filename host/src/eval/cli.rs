@@ -1,0 +1,125 @@
+//! `cardiotwin evaluate`: every (combination, seed) model of a run on its test set.
+
+use super::display_name;
+use super::evaluate::{EvalOptions, RunEvaluation, Summary, evaluate_run};
+use super::report::{ReportContext, write_figures, write_report};
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `cardiotwin evaluate`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EvaluateArgs {
+    /// Training run directory (made by `cardiotwin train`).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Posterior draws per test case.
+    #[arg(long, default_value_t = 1000)]
+    pub samples: usize,
+    /// Sampling seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (metrics, tables, figures, report.md).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Dataset directory, if it moved since training (default: the one in run.json).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Evaluate only the first N test cases.
+    #[arg(long)]
+    pub max_test: Option<usize>,
+    /// Print the summary as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Evaluates, writes figures and the report; returns the evaluation and report path.
+pub fn evaluate_and_report(
+    run: &Path,
+    out: &Path,
+    opts: &EvalOptions,
+    ctx: &ReportContext,
+) -> Result<(RunEvaluation, PathBuf)> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let ev = evaluate_run(run, out, opts)?;
+    write_figures(out, &ev)?;
+    let report = write_report(out, &ev, ctx)?;
+    Ok((ev, report))
+}
+
+/// The summary as a plain-text table (stdout of `evaluate`).
+pub fn table(s: &Summary) -> String {
+    let mut t = format!(
+        "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11}\n",
+        "combo", "seeds", "MACE", "R2 (mean)", "TARP |dev|", "contraction"
+    );
+    let pm = |m: f64, sd: f64, p: usize| {
+        if sd.is_finite() {
+            format!("{m:.p$}±{sd:.p$}")
+        } else {
+            format!("{m:.p$}")
+        }
+    };
+    for c in &s.combos {
+        t.push_str(&format!(
+            "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11.3}\n",
+            c.combo,
+            c.seeds,
+            pm(c.mace_mean, c.mace_std, 4),
+            pm(c.r2_mean, c.r2_std, 3),
+            pm(c.tarp_mean, c.tarp_std, 3),
+            c.contraction
+        ));
+    }
+    if let Some(first) = s.combos.first() {
+        t.push_str("\nMACE / R2 per biomarker (mean over seeds)\n");
+        t.push_str(&format!("{:<8}", "marker"));
+        for c in &s.combos {
+            t.push_str(&format!(" {:>14}", c.combo));
+        }
+        t.push('\n');
+        for (j, key) in first.biomarkers.iter().enumerate() {
+            t.push_str(&format!("{:<8}", display_name(key)));
+            for c in &s.combos {
+                let b = &c.per_biomarker[j];
+                t.push_str(&format!(" {:>6.4}/{:>7.3}", b.mace_mean, b.r2_mean));
+            }
+            t.push('\n');
+        }
+    }
+    t
+}
+
+/// Runs `cardiotwin evaluate`.
+pub fn run(args: &EvaluateArgs) -> Result<()> {
+    let opts = EvalOptions {
+        samples: args.samples,
+        seed: args.seed,
+        dataset: args.dataset.clone(),
+        max_test: args.max_test,
+        progress: !args.quiet,
+        ..EvalOptions::default()
+    };
+    let ctx = ReportContext {
+        title: format!("cardiotwin evaluation of {}", args.run.display()),
+        notes: args
+            .max_test
+            .map(|k| {
+                vec![format!(
+                    "Only the first {k} test cases were evaluated (--max-test)."
+                )]
+            })
+            .unwrap_or_default(),
+        stages: Vec::new(),
+    };
+    let (ev, report) = evaluate_and_report(&args.run, &args.out, &opts, &ctx)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&ev.summary)?);
+    } else {
+        print!("{}", table(&ev.summary));
+        println!("report: {}", report.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,367 @@
+//! `cardiotwin reproduce --preset quick|paper`: the paper's pipeline in one command.
+//!
+//! ```text
+//! OUT/
+//!   dataset/      cardiotwin dataset generate
+//!   run/          cardiotwin train (all 7 combinations × seeds)
+//!   eval/         cardiotwin evaluate (report.md, figures, metrics.json, summary.*)
+//!   stages.json   wall time of each stage in the invocation that ran it
+//! ```
+//!
+//! Every stage is resumable and skipped when its outputs are complete: the dataset
+//! generator resumes shard by shard, training keeps finished models and continues
+//! interrupted ones from their checkpoints, evaluation reuses each model's
+//! `metrics.json` while its weights, seed, draws and test set are unchanged. A failed
+//! stage is named in the error.
+//!
+//! Presets (overridable with `--n`, `--epochs`, `--seeds`, `--samples`, `--sim`):
+//!
+//! | preset | simulator | n | training | seeds | draws |
+//! |---|---|---|---|---|---|
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `paper` config, ≤ 25 epochs | 2 | 300 |
+//! | `paper` | `fast` (dx 0.5 cm, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
+
+use crate::dataset::cli::simulator_for;
+use crate::dataset::generate::{GenerateOptions, generate};
+use crate::dataset::manifest::{Job, Manifest};
+use crate::eval::cli::evaluate_and_report;
+use crate::eval::evaluate::{EvalOptions, write_json};
+use crate::eval::report::{ReportContext, StageTime};
+use crate::npe::cli::{model_dir, train_run};
+use crate::npe::{Combo, NpeConfig};
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Arguments of `cardiotwin reproduce`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReproduceArgs {
+    /// `quick` (a demonstration that fits a laptop) or `paper` (the paper's scale).
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    /// Output directory (default `reproduce-<preset>`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads of the dataset generation (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Override: simulations.
+    #[arg(long)]
+    pub n: Option<u64>,
+    /// Override: maximum training epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override: seeds per combination.
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// Override: posterior draws per test case.
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
+    #[arg(long)]
+    pub sim: Option<String>,
+    /// Override: combinations (`all` or a list such as `ppg,ppg+apw+bcg`).
+    #[arg(long, default_value = "all")]
+    pub combos: String,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The resolved plan of a reproduction.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Plan {
+    /// `quick` or `paper`.
+    pub preset: String,
+    /// Simulator preset.
+    pub sim: String,
+    /// Simulations.
+    pub n: u64,
+    /// Prior seed.
+    pub prior_seed: u64,
+    /// Training configuration (`paper`).
+    pub config: String,
+    /// Maximum epochs (None: the configuration's 5000 with early stopping).
+    pub max_epochs: Option<usize>,
+    /// Seeds per combination.
+    pub seeds: u64,
+    /// Posterior draws per test case.
+    pub samples: usize,
+    /// Combinations.
+    pub combos: String,
+}
+
+impl Plan {
+    /// The plan of `args`.
+    pub fn of(args: &ReproduceArgs) -> Result<Plan> {
+        let mut p = match args.preset.as_str() {
+            "quick" => Plan {
+                preset: "quick".into(),
+                sim: "quick".into(),
+                n: 2000,
+                prior_seed: 0,
+                config: "paper".into(),
+                max_epochs: Some(25),
+                seeds: 2,
+                samples: 300,
+                combos: "all".into(),
+            },
+            "paper" => Plan {
+                preset: "paper".into(),
+                sim: "fast".into(),
+                n: 10_000,
+                prior_seed: 0,
+                config: "paper".into(),
+                max_epochs: None,
+                seeds: 3,
+                samples: 1000,
+                combos: "all".into(),
+            },
+            other => bail!("unknown reproduce preset '{other}' (use quick or paper)"),
+        };
+        if let Some(n) = args.n {
+            p.n = n;
+        }
+        if let Some(e) = args.epochs {
+            p.max_epochs = Some(e);
+        }
+        if let Some(s) = args.seeds {
+            p.seeds = s;
+        }
+        if let Some(s) = args.samples {
+            p.samples = s;
+        }
+        if let Some(s) = &args.sim {
+            p.sim = s.clone();
+        }
+        p.combos = args.combos.clone();
+        if p.seeds == 0 || p.n < 10 {
+            bail!("reproduce needs at least one seed and 10 simulations");
+        }
+        Ok(p)
+    }
+
+    /// Notes for the report: what this preset changes relative to the paper.
+    pub fn notes(&self) -> Vec<String> {
+        let mut v = vec![format!(
+            "`reproduce --preset {}`: {} simulations with the `{}` simulator preset, `{}` training config{}, {} seed(s) per combination, {} draws per test case.",
+            self.preset,
+            self.n,
+            self.sim,
+            self.config,
+            match self.max_epochs {
+                Some(e) => format!(" capped at {e} epochs (early stopping patience 20)"),
+                None => " (≤ 5000 epochs, early stopping)".into(),
+            },
+            self.seeds,
+            self.samples
+        )];
+        if self.preset == "quick" {
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), few epochs (models are not converged), few seeds and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+        }
+        if self.sim != "paper" {
+            v.push(format!(
+                "Simulator preset `{}` instead of the paper's fixed dt = 1e-5 s, dx = 0.1 cm, 30 cycles (`paper`); `fast` agrees with `paper` to ≤ 0.5 % on the baseline biomarkers (see the closed-loop docs).",
+                self.sim
+            ));
+        }
+        v
+    }
+}
+
+/// Stage bookkeeping (`stages.json`).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Stages {
+    plan: Option<Plan>,
+    stages: Vec<StageTime>,
+}
+
+impl Stages {
+    fn set(&mut self, st: StageTime) {
+        if st.reused
+            && let Some(prev) = self.stages.iter().find(|s| s.stage == st.stage)
+        {
+            // Keep the time of the invocation that did the work.
+            let mut keep = prev.clone();
+            keep.reused = true;
+            self.stages.retain(|s| s.stage != st.stage);
+            self.stages.push(keep);
+        } else {
+            self.stages.retain(|s| s.stage != st.stage);
+            self.stages.push(st);
+        }
+        let order = ["dataset", "train", "evaluate"];
+        self.stages
+            .sort_by_key(|s| order.iter().position(|o| *o == s.stage).unwrap_or(9));
+    }
+}
+
+fn dataset_stage(plan: &Plan, dir: &Path, args: &ReproduceArgs) -> Result<StageTime> {
+    let started = Instant::now();
+    if let Some(m) = Manifest::read(dir)? {
+        if m.n != plan.n || m.preset != plan.sim || m.seed != plan.prior_seed {
+            bail!(
+                "{} holds a dataset of {} `{}` simulations (seed {}), not {} `{}` (seed {}); use another --out",
+                dir.display(),
+                m.n,
+                m.preset,
+                m.seed,
+                plan.n,
+                plan.sim,
+                plan.prior_seed
+            );
+        }
+        if m.complete() {
+            return Ok(StageTime {
+                stage: "dataset".into(),
+                seconds: started.elapsed().as_secs_f64(),
+                reused: true,
+                detail: format!("{} `{}` simulations", plan.n, plan.sim),
+            });
+        }
+    }
+    let sim = simulator_for(&plan.sim)?;
+    let opts = GenerateOptions {
+        n: plan.n,
+        seed: plan.prior_seed,
+        preset: plan.sim.clone(),
+        out: dir.to_path_buf(),
+        jobs: args.jobs,
+        job: Job { index: 0, count: 1 },
+        shard_size: 256,
+        log_every: Duration::from_secs(30),
+    };
+    let s = generate(&opts, sim.as_ref())?;
+    if !s.complete {
+        bail!("{}: dataset generation did not complete", dir.display());
+    }
+    let failed: u64 = s.failed_by_kind.values().sum();
+    Ok(StageTime {
+        stage: "dataset".into(),
+        seconds: started.elapsed().as_secs_f64(),
+        reused: false,
+        detail: format!(
+            "{} `{}` simulations ({} ok, {failed} failed), {:.2} sim/s",
+            s.done, plan.sim, s.ok, s.sims_per_second
+        ),
+    })
+}
+
+fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<StageTime> {
+    let started = Instant::now();
+    let mut cfg = NpeConfig::resolve(&plan.config)?;
+    if let Some(e) = plan.max_epochs {
+        cfg.train.max_epochs = e;
+    }
+    cfg.validate()?;
+    let combos = Combo::parse_list(&plan.combos)?;
+    let all_done = combos.iter().all(|c| {
+        (0..plan.seeds).all(|k| {
+            let d = model_dir(run, c, k);
+            d.join("metrics.json").is_file() && d.join("model.bpk").is_file()
+        })
+    });
+    let outcomes = train_run(dataset, &combos, &cfg, plan.seeds, run, !quiet)?;
+    let epochs: usize = outcomes.iter().map(|o| o.epochs).sum();
+    let secs: f64 = outcomes.iter().map(|o| o.seconds_total).sum();
+    Ok(StageTime {
+        stage: "train".into(),
+        seconds: started.elapsed().as_secs_f64(),
+        reused: all_done,
+        detail: format!(
+            "{} models ({} combinations × {} seeds), {epochs} epochs in all, {:.0} s of epochs",
+            outcomes.len(),
+            combos.len(),
+            plan.seeds,
+            secs
+        ),
+    })
+}
+
+/// Runs `cardiotwin reproduce`.
+pub fn run(args: &ReproduceArgs) -> Result<()> {
+    let plan = Plan::of(args)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("reproduce-{}", plan.preset)));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let stages_path = out.join("stages.json");
+    let mut stages: Stages = if stages_path.is_file() {
+        let text = std::fs::read_to_string(&stages_path)
+            .with_context(|| format!("cannot read {}", stages_path.display()))?;
+        serde_json::from_str(&text).unwrap_or_default()
+    } else {
+        Stages::default()
+    };
+    stages.plan = Some(plan.clone());
+    let (dataset, run_dir, eval_dir) = (out.join("dataset"), out.join("run"), out.join("eval"));
+    eprintln!(
+        "reproduce {}: {} `{}` simulations → {} → train {} × {} seed(s) → evaluate",
+        plan.preset,
+        plan.n,
+        plan.sim,
+        dataset.display(),
+        plan.combos,
+        plan.seeds
+    );
+
+    let st = dataset_stage(&plan, &dataset, args)
+        .with_context(|| format!("reproduce: stage 'dataset' failed ({})", dataset.display()))?;
+    eprintln!("reproduce: dataset {:.1} s ({})", st.seconds, st.detail);
+    stages.set(st);
+    write_json(&stages_path, &stages)?;
+
+    let st = train_stage(&plan, &dataset, &run_dir, args.quiet)
+        .with_context(|| format!("reproduce: stage 'train' failed ({})", run_dir.display()))?;
+    eprintln!("reproduce: train {:.1} s ({})", st.seconds, st.detail);
+    stages.set(st);
+    write_json(&stages_path, &stages)?;
+
+    let started = Instant::now();
+    let opts = EvalOptions {
+        samples: plan.samples,
+        progress: !args.quiet,
+        ..EvalOptions::default()
+    };
+    // The report carries the stage table, so evaluate first and write the report with
+    // this stage's time afterwards (a second, cheap report pass).
+    let mut ctx = ReportContext {
+        title: format!("cardiotwin reproduce --preset {}", plan.preset),
+        notes: plan.notes(),
+        stages: stages.stages.clone(),
+    };
+    let (ev, _) = evaluate_and_report(&run_dir, &eval_dir, &opts, &ctx).with_context(|| {
+        format!(
+            "reproduce: stage 'evaluate' failed ({})",
+            eval_dir.display()
+        )
+    })?;
+    let secs = started.elapsed().as_secs_f64();
+    stages.set(StageTime {
+        stage: "evaluate".into(),
+        seconds: secs,
+        reused: ev.reused_models == ev.models.len(),
+        detail: format!(
+            "{} models × {} test cases × {} draws, figures, report",
+            ev.models.len(),
+            ev.summary.n_test,
+            plan.samples
+        ),
+    });
+    write_json(&stages_path, &stages)?;
+    ctx.stages = stages.stages.clone();
+    let report = crate::eval::report::write_report(&eval_dir, &ev, &ctx)?;
+    print!("{}", crate::eval::cli::table(&ev.summary));
+    for s in &stages.stages {
+        println!(
+            "stage {:<9} {:>8.1} s{}  {}",
+            s.stage,
+            s.seconds,
+            if s.reused { " (reused)" } else { "" },
+            s.detail
+        );
+    }
+    println!("report: {}", report.display());
+    Ok(())
+}

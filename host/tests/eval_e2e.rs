@@ -1,0 +1,216 @@
+//! End to end through the binary on the toy simulator: dataset → train (2 combinations,
+//! 2 epochs) → evaluate → report; and `reproduce` with its stage reuse.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_cardiotwin")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cardiotwin-eval-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create temp dir");
+    d
+}
+
+fn run(args: &[&str]) -> String {
+    let out = Command::new(bin())
+        .args(args)
+        .output()
+        .expect("run cardiotwin");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "cardiotwin {args:?} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn evaluate_a_toy_run() {
+    let dir = tmp("evaluate");
+    let ds = dir.join("ds");
+    let runp = dir.join("run");
+    let ev = dir.join("eval");
+    let s = |p: &Path| p.display().to_string();
+    run(&[
+        "dataset",
+        "generate",
+        "--preset",
+        "toy",
+        "--n",
+        "300",
+        "--seed",
+        "3",
+        "--out",
+        &s(&ds),
+    ]);
+    run(&[
+        "train",
+        "--dataset",
+        &s(&ds),
+        "--combos",
+        "ppg,ppg+apw+bcg",
+        "--config",
+        "device",
+        "--max-epochs",
+        "2",
+        "--out",
+        &s(&runp),
+        "--quiet",
+    ]);
+    let stdout = run(&[
+        "evaluate",
+        "--run",
+        &s(&runp),
+        "--samples",
+        "60",
+        "--out",
+        &s(&ev),
+        "--quiet",
+    ]);
+    assert!(
+        stdout.contains("ppg+apw+bcg") && stdout.contains("report:"),
+        "{stdout}"
+    );
+    for f in [
+        "report.md",
+        "metrics.json",
+        "summary.json",
+        "summary.csv",
+        "fig3_coverage.png",
+        "fig4_widths.png",
+        "fig5_pairplot.png",
+        "mace_bars.png",
+        "r2_bars.png",
+        "tarp.png",
+        "sbc.png",
+        "ppg/seed0/metrics.json",
+        "ppg+apw+bcg/seed0/metrics.json",
+    ] {
+        let p = ev.join(f);
+        let len = std::fs::metadata(&p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .len();
+        assert!(len > 100, "{} is empty", p.display());
+    }
+    // metrics.json: combo → biomarker → {mace_mean, mace_std, r2_mean, r2_std, width90_median}.
+    let m = read_json(&ev.join("metrics.json"));
+    for combo in ["ppg", "ppg+apw+bcg"] {
+        let co = &m[combo]["co"];
+        for key in [
+            "mace_mean",
+            "mace_std",
+            "r2_mean",
+            "r2_std",
+            "width90_median",
+        ] {
+            assert!(co.get(key).is_some(), "{combo}/co lacks {key}: {co}");
+        }
+        let mace = co["mace_mean"].as_f64().expect("mace is a number");
+        assert!((0.0..=0.5).contains(&mace), "MACE {mace}");
+        assert!(co["width90_median"].as_f64().expect("width") > 0.0);
+    }
+    // Per-model metrics: the test set is the split's, and 60 draws were used.
+    let split = read_json(&runp.join("split.json"));
+    let per = read_json(&ev.join("ppg/seed0/metrics.json"));
+    assert_eq!(per["test_index"], split["test"]);
+    assert_eq!(per["metrics"]["n_samples"], 60);
+    let report = std::fs::read_to_string(ev.join("report.md")).expect("report");
+    assert!(report.contains("Table 2") && report.contains("paper 0.0518±0.0337"));
+    assert!(report.contains("Table 3") && report.contains("paper 0.935±0.019"));
+    assert!(report.contains("## Findings"));
+    // JSON output and reuse of the per-model results (same numbers).
+    let json: serde_json::Value = serde_json::from_str(&run(&[
+        "evaluate",
+        "--run",
+        &s(&runp),
+        "--samples",
+        "60",
+        "--out",
+        &s(&ev),
+        "--quiet",
+        "--json",
+    ]))
+    .expect("--json prints JSON");
+    assert_eq!(json["combos"].as_array().map(|a| a.len()), Some(2));
+    let again = read_json(&ev.join("ppg/seed0/metrics.json"));
+    assert_eq!(again["metrics"], per["metrics"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn reproduce_runs_and_reuses_stages() {
+    let dir = tmp("reproduce");
+    let out = dir.join("r");
+    let s = out.display().to_string();
+    let args = [
+        "reproduce",
+        "--preset",
+        "quick",
+        "--sim",
+        "toy",
+        "--n",
+        "200",
+        "--epochs",
+        "2",
+        "--seeds",
+        "1",
+        "--samples",
+        "30",
+        "--combos",
+        "ppg,ppg+apw",
+        "--out",
+        &s,
+        "--quiet",
+    ];
+    let first = run(&args);
+    assert!(first.contains("report:"), "{first}");
+    assert!(out.join("eval/report.md").is_file());
+    let stages = read_json(&out.join("stages.json"));
+    let names: Vec<&str> = stages["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .filter_map(|v| v["stage"].as_str())
+        .collect();
+    assert_eq!(names, ["dataset", "train", "evaluate"]);
+    let second = run(&args);
+    assert!(
+        second.contains("stage dataset") && second.contains("(reused)"),
+        "{second}"
+    );
+    let stages = read_json(&out.join("stages.json"));
+    for st in stages["stages"].as_array().expect("stages") {
+        assert_eq!(st["reused"], true, "{st}");
+    }
+    let report = std::fs::read_to_string(out.join("eval/report.md")).expect("report");
+    assert!(report.contains("## Stage times"));
+    // A different plan in the same directory is refused, naming the stage.
+    let bad = Command::new(bin())
+        .args([
+            "reproduce",
+            "--preset",
+            "quick",
+            "--sim",
+            "toy",
+            "--n",
+            "300",
+            "--out",
+            &s,
+            "--quiet",
+        ])
+        .output()
+        .expect("run");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("stage 'dataset'"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -18,8 +18,21 @@
 //!
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
-//! | `quick` | `quick` (dx 1 cm) | 2000 | `paper` config, ≤ 25 epochs | 2 | 300 |
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `paper` config, ≤ 80 epochs | 1 | 300 |
 //! | `paper` | `fast` (dx 0.5 cm, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
+//!
+//! Cost on 2 cores (measured, `quick`): the dataset ≈ 0.5 s per simulation per idle
+//! core (34 min for 2000 on 2 cores shared with other work; ~18 % fail numerically
+//! and are excluded); training ≈ 26 s per epoch for all 7 combinations together on
+//! ~1300 training records; evaluation ≈ 15 s per model for 173 cases × 300 draws. So
+//! `quick` takes roughly 10–35 min for the data plus ~35 min of training. 25 epochs
+//! were measured to be far from converged (negative R² for most biomarkers), hence
+//! the 80-epoch cap. A changed cap does not retrain models that already finished.
+//! `paper`: 10,000 `fast` simulations (≈ 1.1 s each per core) and up to 5000 epochs
+//! × 21 models: days on 2 cores; meant for a bigger machine (`--jobs`).
+//!
+//! `--jobs` sets the dataset workers only; training and sampling use burn's CPU
+//! backend threads.
 
 use crate::dataset::cli::simulator_for;
 use crate::dataset::generate::{GenerateOptions, generate};
@@ -101,8 +114,8 @@ impl Plan {
                 n: 2000,
                 prior_seed: 0,
                 config: "paper".into(),
-                max_epochs: Some(25),
-                seeds: 2,
+                max_epochs: Some(80),
+                seeds: 1,
                 samples: 300,
                 combos: "all".into(),
             },
@@ -157,7 +170,7 @@ impl Plan {
             self.samples
         )];
         if self.preset == "quick" {
-            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), few epochs (models are not converged), few seeds and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), few epochs (check the training logs: models may not be converged), few seeds and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.sim != "paper" {
             v.push(format!(

@@ -21,6 +21,28 @@ pub fn uniform_tensor<const D: usize>(
     Tensor::from_data(TensorData::new(v, shape), device)
 }
 
+/// Weight `[d_in, d_out]` and bias `[d_out]` with PyTorch's default init
+/// U(±1/√d_in), or zeros: shared by [`Dense`] and the masked MADE layers.
+pub fn dense_init(
+    d_in: usize,
+    d_out: usize,
+    zero: bool,
+    rng: &mut Rng,
+    device: &Device,
+) -> (Tensor<2>, Tensor<1>) {
+    if zero {
+        return (
+            Tensor::zeros([d_in, d_out], device),
+            Tensor::zeros([d_out], device),
+        );
+    }
+    let bound = 1.0 / (d_in as f64).sqrt();
+    (
+        uniform_tensor([d_in, d_out], bound, rng, device),
+        uniform_tensor([d_out], bound, rng, device),
+    )
+}
+
 /// Reads a tensor back as `f32` values (row-major).
 pub fn to_vec<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
     t.to_data().try_to_vec::<f32>().unwrap_or_default()
@@ -38,18 +60,7 @@ pub struct Dense {
 impl Dense {
     /// PyTorch's default init: weight and bias U(±1/√in); `zero` gives all zeros.
     pub fn init(d_in: usize, d_out: usize, zero: bool, rng: &mut Rng, device: &Device) -> Self {
-        let bound = 1.0 / (d_in as f64).sqrt();
-        let (w, b) = if zero {
-            (
-                Tensor::zeros([d_in, d_out], device),
-                Tensor::zeros([d_out], device),
-            )
-        } else {
-            (
-                uniform_tensor([d_in, d_out], bound, rng, device),
-                uniform_tensor([d_out], bound, rng, device),
-            )
-        };
+        let (w, b) = dense_init(d_in, d_out, zero, rng, device);
         Self {
             weight: Param::from_tensor(w),
             bias: Param::from_tensor(b),

@@ -9,7 +9,7 @@
 //! Output layout: `2·D` units, `[0, D)` the shifts μ, `[D, 2D)` the raw log-scales a.
 
 use super::config::Activation;
-use super::layers::{Dense, DenseWeights, to_vec, uniform_tensor};
+use super::layers::{Dense, DenseWeights, dense_init, to_vec};
 use super::rng::Rng;
 use burn::module::{Module, Param};
 use burn::tensor::activation::relu;
@@ -71,18 +71,7 @@ impl MaskedDense {
         device: &Device,
     ) -> Self {
         let (d_in, d_out) = (in_degrees.len(), out_degrees.len());
-        let bound = 1.0 / (d_in as f64).sqrt();
-        let (w, b) = if zero {
-            (
-                Tensor::zeros([d_in, d_out], device),
-                Tensor::zeros([d_out], device),
-            )
-        } else {
-            (
-                uniform_tensor([d_in, d_out], bound, rng, device),
-                uniform_tensor([d_out], bound, rng, device),
-            )
-        };
+        let (w, b) = dense_init(d_in, d_out, zero, rng, device);
         let m: Vec<f32> = mask(&in_degrees, &out_degrees, strict)
             .into_iter()
             .map(f32::from)

@@ -22,6 +22,7 @@ hidden = [24, 24]
 [train]
 batch_size = 64
 max_epochs = 3
+theta_noise = 0.05
 "#;
 
 fn tmp(name: &str) -> PathBuf {
@@ -67,6 +68,7 @@ fn quiet(stop_after: Option<usize>) -> TrainOptions {
         max_epochs: None,
         progress: false,
         stop_after,
+        bars: None,
     }
 }
 
@@ -110,7 +112,13 @@ fn same_seed_same_losses_and_resume_equals_uninterrupted() {
     );
     assert_eq!(oa.best_val_loss.to_bits(), or.best_val_loss.to_bits());
     assert!(!r.join("checkpoint").exists());
-    for d in [a, b, c, r] {
+    // The biomarker jitter changes training (and only training).
+    let mut clean = cfg.clone();
+    clean.train.theta_noise = 0.0;
+    let n = tmp("rep-n");
+    train_model(&data, &combo, &clean, 7, &n, &quiet(None)).expect("train clean");
+    assert_ne!(history(&a), history(&n), "theta_noise must change training");
+    for d in [a, b, c, r, n] {
         let _ = std::fs::remove_dir_all(d);
     }
 }
@@ -249,4 +257,34 @@ fn train_command_writes_the_run_directory_and_posterior_works() {
     assert_eq!(w.flow.transforms.len(), 2);
     let _ = std::fs::remove_dir_all(&run);
     let _ = std::fs::remove_file(&cfg_path);
+}
+
+#[test]
+fn parallel_jobs_train_the_same_models_as_one_job() {
+    let cfg_path = tmp("tiny-jobs.toml");
+    std::fs::write(&cfg_path, TINY).expect("write config");
+    let train = |out: &Path, jobs: &str| {
+        let st = Command::new(env!("CARGO_BIN_EXE_cardiotwin"))
+            .args(["train", "--dataset"])
+            .arg(toy())
+            .args(["--combos", "ppg,bcg,apw+bcg", "--config"])
+            .arg(&cfg_path)
+            .args(["--max-epochs", "2", "--quiet", "--jobs", jobs, "--out"])
+            .arg(out)
+            .output()
+            .expect("run train");
+        assert!(
+            st.status.success(),
+            "{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+    };
+    let (one, two) = (tmp("jobs1"), tmp("jobs2"));
+    train(&one, "1");
+    train(&two, "2");
+    for combo in ["ppg", "bcg", "apw+bcg"] {
+        let a = history(&one.join(combo).join("seed0"));
+        let b = history(&two.join(combo).join("seed0"));
+        assert_eq!(a, b, "{combo}: losses differ between --jobs 1 and --jobs 2");
+    }
 }

@@ -15,7 +15,7 @@
 use super::config::{Combo, NpeConfig};
 use super::data::{Split, read_manifest};
 use super::train::{TrainData, TrainOptions, TrainOutcome, train_model};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -30,7 +30,8 @@ pub struct TrainArgs {
     /// `all` or a comma-separated list such as `ppg,apw+bcg,ppg+apw+bcg`.
     #[arg(long, default_value = "all")]
     pub combos: String,
-    /// `paper`, `device` or a TOML file.
+    /// `paper`, `quick` (paper architecture, small-data optimisation), `device` or a TOML
+    /// file.
     #[arg(long, default_value = "paper")]
     pub config: String,
     /// Training seeds per combination (seed k = train.seed + k).
@@ -45,6 +46,10 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Models trained at once (default: one per core; each job gets an equal share of
+    /// the threads).
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 /// `run.json`.
@@ -76,7 +81,13 @@ pub struct RunInfo {
     pub max_offset: u64,
 }
 
-/// Model directory of (combo, seed index) inside a run.
+/// Default number of concurrent training jobs: one per core. The paper's models are
+/// small enough that one thread per model uses a core better than sharing it.
+pub fn default_jobs() -> usize {
+    rayon::current_num_threads().max(1)
+}
+
+/// Where model `k` of `combo` lives inside a run directory.
 pub fn model_dir(run: &Path, combo: &Combo, k: u64) -> PathBuf {
     run.join(combo.name()).join(format!("seed{k}"))
 }
@@ -99,6 +110,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         args.seeds,
         &args.out,
         !args.quiet,
+        args.jobs.unwrap_or_else(default_jobs),
     )?;
     println!(
         "{:<14} {:>5} {:>7} {:>10} {:>10} {:>8}",
@@ -119,7 +131,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// Trains every (combo, seed) into `out` (library form of the command).
+/// Trains every (combo, seed) into `out` (library form of the command), `jobs` models
+/// at a time, each on its share of the rayon threads.
 pub fn train_run(
     dataset: &Path,
     combos: &[Combo],
@@ -127,6 +140,7 @@ pub fn train_run(
     seeds: u64,
     out: &Path,
     progress: bool,
+    jobs: usize,
 ) -> Result<Vec<TrainOutcome>> {
     let m = read_manifest(dataset)?;
     if !m.complete() {
@@ -203,31 +217,84 @@ pub fn train_run(
         max_epochs: None,
         progress,
         stop_after: None,
+        bars: Some(indicatif::MultiProgress::new()),
     };
-    let mut outcomes = Vec::new();
-    let mut summary: BTreeMap<String, BTreeMap<String, TrainOutcome>> = BTreeMap::new();
+    // Models in the order reported; trained costliest first (most signals) so that
+    // parallel jobs finish together.
+    let models: Vec<(&Combo, u64)> = combos
+        .iter()
+        .flat_map(|c| (0..seeds).map(move |k| (c, k)))
+        .collect();
+    let mut queue: Vec<usize> = (0..models.len()).collect();
+    queue.sort_by_key(|&i| std::cmp::Reverse(models[i].0.signals().len()));
+    let jobs = jobs.clamp(1, models.len().max(1));
+    let threads = (rayon::current_num_threads() / jobs).max(1);
+    let next = std::sync::Mutex::new(queue.into_iter());
+    let results: std::sync::Mutex<Vec<Option<Result<TrainOutcome>>>> =
+        std::sync::Mutex::new((0..models.len()).map(|_| None).collect());
+    let summary: std::sync::Mutex<BTreeMap<String, BTreeMap<String, TrainOutcome>>> =
+        std::sync::Mutex::new(BTreeMap::new());
     let metrics_path = out.join("metrics.json");
-    for combo in combos {
-        for k in 0..seeds {
+    let worker = || -> Result<()> {
+        // Each job gets its own share of the cores: burn's CPU kernels parallelise
+        // through rayon, and small models use a single thread better than two.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .context("cannot start a training thread pool")?;
+        loop {
+            let Some(i) = next
+                .lock()
+                .map_err(|_| anyhow!("training queue poisoned"))?
+                .next()
+            else {
+                return Ok(());
+            };
+            let (combo, k) = models[i];
             let seed = cfg.train.seed + k;
             let dir = model_dir(out, combo, k);
-            let o = train_model(&data, combo, cfg, seed, &dir, &opts)
-                .with_context(|| format!("training {combo} seed {seed}"))?;
-            eprintln!(
-                "train: {combo} seed {seed}: {} epochs, best validation loss {:.4} at epoch {}, {:.2} s/epoch",
-                o.epochs, o.best_val_loss, o.best_epoch, o.seconds_per_epoch
-            );
-            summary
-                .entry(combo.name())
-                .or_default()
-                .insert(format!("seed{k}"), o.clone());
-            std::fs::write(
-                &metrics_path,
-                serde_json::to_string_pretty(&summary)? + "\n",
-            )
-            .with_context(|| format!("cannot write {}", metrics_path.display()))?;
-            outcomes.push(o);
+            let r = pool
+                .install(|| train_model(&data, combo, cfg, seed, &dir, &opts))
+                .with_context(|| format!("training {combo} seed {seed}"));
+            if let Ok(o) = &r {
+                let line = format!(
+                    "train: {combo} seed {seed}: {} epochs, best validation loss {:.4} at epoch {}, {:.2} s/epoch",
+                    o.epochs, o.best_val_loss, o.best_epoch, o.seconds_per_epoch
+                );
+                match &opts.bars {
+                    Some(b) if progress => b.suspend(|| eprintln!("{line}")),
+                    _ => eprintln!("{line}"),
+                }
+                let mut sum = summary.lock().map_err(|_| anyhow!("summary poisoned"))?;
+                sum.entry(combo.name())
+                    .or_default()
+                    .insert(format!("seed{k}"), o.clone());
+                std::fs::write(&metrics_path, serde_json::to_string_pretty(&*sum)? + "\n")
+                    .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+            }
+            let failed = r.is_err();
+            results.lock().map_err(|_| anyhow!("results poisoned"))?[i] = Some(r);
+            if failed {
+                return Ok(());
+            }
         }
+    };
+    std::thread::scope(|s| -> Result<()> {
+        let handles: Vec<_> = (0..jobs).map(|_| s.spawn(worker)).collect();
+        for h in handles {
+            h.join().map_err(|_| anyhow!("a training job panicked"))??;
+        }
+        Ok(())
+    })?;
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow!("results poisoned"))?;
+    let mut outcomes = Vec::with_capacity(models.len());
+    for r in results.into_iter().flatten() {
+        outcomes.push(r?);
+    }
+    if outcomes.len() != models.len() {
+        bail!("training stopped before every model was trained");
     }
     Ok(outcomes)
 }

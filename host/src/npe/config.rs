@@ -334,6 +334,39 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Batch size for validation / inference passes.
     pub eval_batch_size: usize,
+    /// Standard deviation of Gaussian jitter added to the standardised biomarkers of
+    /// every training batch (0 = none, the paper). The 13 biomarkers are deterministic
+    /// functions of 7 simulator parameters, so without jitter the flow can lower its
+    /// loss without bound by collapsing onto that 7-dimensional manifold; the jitter
+    /// (noise regularisation, Rothfuss et al. 2019) caps that and leaves the gradient
+    /// to what the signals say. The learned posterior is the true one convolved with
+    /// N(0, σ²) per standardised biomarker, so σ is scaled by `lr / lr₀` and fades as
+    /// the plateau schedule lowers the rate; validation uses clean targets.
+    pub theta_noise: f64,
+}
+
+impl TrainConfig {
+    /// Optimisation for datasets of a few thousand simulations (`quick`, `device`):
+    /// batch 32 (4× the steps per epoch of the paper's 128 — at 1,600 training records
+    /// the paper's batch gives 13 steps an epoch and 80 epochs leave the CNN barely
+    /// trained), lr 2e-3, biomarker jitter σ = 0.05 fading with the rate, and a plateau
+    /// patience of 3 so that the rate falls within a few dozen epochs.
+    ///
+    /// Measured on the 2000-simulation `quick` dataset, ppg+apw+bcg, 40 epochs, 200
+    /// test cases × 300 draws: paper optimisation (80 epochs) mean R² 0.011, MACE
+    /// 0.056; batch 32 alone 0.738 / 0.041; this setting 0.910 / 0.031.
+    pub fn small_data() -> Self {
+        Self {
+            lr: 2e-3,
+            batch_size: 32,
+            theta_noise: 0.05,
+            plateau: PlateauConfig {
+                patience: 3,
+                ..PlateauConfig::default()
+            },
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -351,6 +384,7 @@ impl Default for TrainConfig {
             checkpoint_every: 1,
             seed: 0,
             eval_batch_size: 512,
+            theta_noise: 0.0,
         }
     }
 }
@@ -435,8 +469,19 @@ impl NpeConfig {
         }
     }
 
+    /// The paper's architecture with [`TrainConfig::small_data`] optimisation, for
+    /// `reproduce --preset quick` (2000 simulations instead of 10,000).
+    pub fn quick() -> Self {
+        Self {
+            name: "quick".into(),
+            train: TrainConfig::small_data(),
+            ..Self::paper()
+        }
+    }
+
     /// Wearable-sized: the same CNNs, a 48-wide linear context projection, 5 MADE
-    /// transforms with two hidden layers of 64 (~142 k weights: ≤ 256 KB as int8).
+    /// transforms with two hidden layers of 64 (~142 k weights: ≤ 256 KB as int8),
+    /// trained with [`TrainConfig::small_data`].
     pub fn device() -> Self {
         Self {
             name: "device".into(),
@@ -448,15 +493,16 @@ impl NpeConfig {
                 hidden: vec![64, 64],
                 ..FlowConfig::default()
             },
-            train: TrainConfig::default(),
+            train: TrainConfig::small_data(),
             data: DataConfig::default(),
         }
     }
 
-    /// `paper`, `device` or a TOML file.
+    /// `paper`, `quick`, `device` or a TOML file.
     pub fn resolve(spec: &str) -> Result<Self> {
         match spec {
             "paper" => Ok(Self::paper()),
+            "quick" => Ok(Self::quick()),
             "device" => Ok(Self::device()),
             path => Self::from_file(Path::new(path)),
         }
@@ -491,6 +537,9 @@ impl NpeConfig {
         let t = &self.train;
         if !(t.lr > 0.0 && t.lr.is_finite()) || t.batch_size == 0 || t.eval_batch_size == 0 {
             bail!("train: lr, batch_size and eval_batch_size must be positive");
+        }
+        if !(t.theta_noise >= 0.0 && t.theta_noise < 1.0) {
+            bail!("train: theta_noise must be in [0, 1) (standardised units)");
         }
         if t.max_epochs == 0 || t.checkpoint_every == 0 {
             bail!("train: max_epochs and checkpoint_every must be positive");

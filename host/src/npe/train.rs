@@ -359,6 +359,8 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Stop after this many epochs in this session (tests of resumption).
     pub stop_after: Option<usize>,
+    /// Draw the progress bar in this group (several models training at once).
+    pub bars: Option<indicatif::MultiProgress>,
 }
 
 impl Default for TrainOptions {
@@ -367,6 +369,7 @@ impl Default for TrainOptions {
             max_epochs: None,
             progress: true,
             stop_after: None,
+            bars: None,
         }
     }
 }
@@ -603,7 +606,11 @@ pub fn train_model(
 
     let n_train = data.train_rows.len();
     let bar = if opts.progress {
-        indicatif::ProgressBar::new(t.max_epochs as u64)
+        let bar = indicatif::ProgressBar::new(t.max_epochs as u64);
+        match &opts.bars {
+            Some(group) => group.add(bar),
+            None => bar,
+        }
     } else {
         indicatif::ProgressBar::hidden()
     };
@@ -635,7 +642,17 @@ pub fn train_model(
             .collect();
         let (mut loss_sum, mut norm_sum, mut batches) = (0.0f64, 0.0f64, 0usize);
         for (rows, offs) in order.chunks(t.batch_size).zip(offsets.chunks(t.batch_size)) {
-            let (x, th) = data.batch(combo, rows, offs, &device)?;
+            let (x, mut th) = data.batch(combo, rows, offs, &device)?;
+            // The jitter fades with the learning rate: it shapes the early fit and
+            // leaves the late, low-rate epochs to sharpen the calibration.
+            let noise = t.theta_noise * lr / t.lr;
+            if noise > 0.0 {
+                let jitter: Vec<f32> = (0..rows.len() * data.scaler.dim())
+                    .map(|_| (rng.normal() * noise) as f32)
+                    .collect();
+                let shape = th.shape();
+                th = th + Tensor::from_data(TensorData::new(jitter, shape), &device);
+            }
             let loss = model.log_prob(x, th).mean().neg();
             let loss_value: f32 = loss.clone().into_scalar();
             if !loss_value.is_finite() {

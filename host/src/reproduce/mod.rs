@@ -22,19 +22,19 @@
 //!
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
-//! | `quick` | `quick` (dx 1 cm) | 2000 | `paper` config, ≤ 80 epochs | 1 | 300 |
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `quick` config (paper architecture, batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
 //! | `paper` | `fast` (dx 0.5 cm, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
-//! Cost on 2 cores (measured, `quick`, machine shared with 1–2 other jobs): the dataset
-//! 824 s for 2000 simulations, none failing (0.26 s per simulation per idle core);
-//! training 3053 s for the 7 models at 80 epochs (≈ 38 s per epoch of all 7 on 1600
-//! training records; the models were still improving at the cap); evaluation 112 s;
-//! the device model ≈ 4.4 s per epoch and its export ≈ 30 s. About 1 h in all.
-//! `paper`: 10,000 `fast` simulations (≈ 1.1 s each per core) and up to 5000 epochs
+//! Cost on 2 idle cores (measured, `quick`): the dataset 270 s (7.4 simulations/s,
+//! none failing); training 600 s for the 7 models at 40 epochs, two at a time on one
+//! thread each (1169 s of single-thread epochs: 2.5–2.7 s per epoch for one signal,
+//! 4.8–5.0 for two, 6.9 for three); evaluation 121 s; the device model ≈ 4.5 s per
+//! epoch and its export ≈ 15 s. About 20 min in all.
+//! `paper`: 10,000 `fast` simulations (≈ 0.5 s each per core) and up to 5000 epochs
 //! × 21 models: days on 2 cores; meant for a bigger machine (`--jobs`).
 //!
-//! `--jobs` sets the dataset workers only; training and sampling use burn's CPU
-//! backend threads.
+//! `--jobs` sets the dataset workers only; training runs one model per core, each on
+//! its own single-thread pool; sampling uses burn's CPU backend threads.
 
 use crate::dataset::cli::simulator_for;
 use crate::dataset::generate::{GenerateOptions, generate};
@@ -45,7 +45,7 @@ use crate::eval::report::{ReportContext, StageTime};
 use crate::export::card::{ModelCard, card_path};
 use crate::export::cli::{ExportOptions, export_model};
 use crate::export::fidelity;
-use crate::npe::cli::{model_dir, train_run};
+use crate::npe::cli::{default_jobs, model_dir, train_run};
 use crate::npe::{Combo, NpeConfig};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -118,8 +118,8 @@ impl Plan {
                 sim: "quick".into(),
                 n: 2000,
                 prior_seed: 0,
-                config: "paper".into(),
-                max_epochs: Some(80),
+                config: "quick".into(),
+                max_epochs: Some(40),
                 seeds: 1,
                 samples: 300,
                 combos: "all".into(),
@@ -175,7 +175,7 @@ impl Plan {
             self.samples
         )];
         if self.preset == "quick" {
-            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), few epochs (check the training logs: models may not be converged), few seeds and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.05 on the standardised biomarkers that fades with the learning rate — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.sim != "paper" {
             v.push(format!(
@@ -279,7 +279,15 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
             d.join("metrics.json").is_file() && d.join("model.bpk").is_file()
         })
     });
-    let outcomes = train_run(dataset, &combos, &cfg, plan.seeds, run, !quiet)?;
+    let outcomes = train_run(
+        dataset,
+        &combos,
+        &cfg,
+        plan.seeds,
+        run,
+        !quiet,
+        default_jobs(),
+    )?;
     let epochs: usize = outcomes.iter().map(|o| o.epochs).sum();
     let secs: f64 = outcomes.iter().map(|o| o.seconds_total).sum();
     Ok(StageTime {
@@ -319,7 +327,15 @@ fn device_stages(
     let combo = Combo::parse(DEVICE_COMBO)?;
     let done = model_dir(run, &combo, 0).join("model.bpk").is_file()
         && model_dir(run, &combo, 0).join("metrics.json").is_file();
-    let outcomes = train_run(dataset, std::slice::from_ref(&combo), &cfg, 1, run, !quiet)?;
+    let outcomes = train_run(
+        dataset,
+        std::slice::from_ref(&combo),
+        &cfg,
+        1,
+        run,
+        !quiet,
+        1,
+    )?;
     let train = StageTime {
         stage: "train-device".into(),
         seconds: started.elapsed().as_secs_f64(),

@@ -304,6 +304,9 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     })
 }
 
+/// Fewest posterior draws per test case in the export's float-vs-quantised check.
+const FIDELITY_MIN_SAMPLES: usize = 1000;
+
 /// The combination the wearable runs and `reproduce` exports.
 const DEVICE_COMBO: &str = "ppg+apw+bcg";
 
@@ -366,13 +369,17 @@ fn device_stages(
     } else {
         std::fs::create_dir_all(export)
             .with_context(|| format!("cannot create {}", export.display()))?;
+        // The fidelity check needs its Monte-Carlo noise below the thresholds it tests:
+        // at 300 draws the float model redrawn with other seeds moves MACE by ≈ 0.012
+        // (over the 0.01 bound), at 1000 by ≈ 0.006.
+        let fidelity_samples = plan.samples.max(FIDELITY_MIN_SAMPLES);
         let opts = ExportOptions {
             run: run.to_path_buf(),
             combo,
             seed_index: 0,
             calibration_n: 512,
             calibration_seed: 0,
-            samples: plan.samples,
+            samples: fidelity_samples,
             sample_seed: 0,
             max_test: None,
             dataset: None,
@@ -385,7 +392,7 @@ fn device_stages(
         card.command = format!(
             "cardiotwin export-model --run {} --combo {DEVICE_COMBO} --samples {} --out {}",
             run.display(),
-            plan.samples,
+            fidelity_samples,
             ctm.display()
         );
         card.write(&card_file)?;

@@ -117,6 +117,21 @@ pub fn stack_peak_bytes() -> u32 {
     (top - addr) as u32
 }
 
+/// Paints the stack below the current frame again, so that [`stack_peak_bytes`]
+/// measures the peak of what runs from here on (per-stage stack figures).
+#[inline(never)]
+pub fn repaint_stack() {
+    let bottom = &raw const _stack_end as usize;
+    // Leave this function's own frame (and an exception frame's room) alone.
+    let sp = cortex_m::register::msp::read() as usize;
+    let mut addr = bottom;
+    while addr + 256 < sp {
+        // SAFETY: RAM the linker reserved for the stack, below the live frames.
+        unsafe { core::ptr::write_volatile(addr as *mut u32, PAINT) };
+        addr += 4;
+    }
+}
+
 /// Bytes reserved for the stack (RAM not used by statics).
 pub fn stack_reserved_bytes() -> u32 {
     (&raw const _stack_start as usize - &raw const _stack_end as usize) as u32

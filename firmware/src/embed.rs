@@ -24,9 +24,12 @@ pub struct A8<T>(pub T);
 /// writes never overtake the reads), then the output moves to the back for the next
 /// stage.
 #[derive(Debug, Clone)]
+#[repr(C)]
 pub struct CnnScratch {
     patch: PatchBuf,
-    arena: [i16; ACT_ARENA],
+    /// 8-byte aligned: between CNN runs it is lent to a preprocessing stream and to
+    /// the sample buffers ([`crate::Scratch::stream`], [`crate::Model::sample_in_scratch`]).
+    arena: A8<[i16; ACT_ARENA]>,
     rows: [i16; MAX_PATCH],
     tmp: [i16; MAX_PATCH],
 }
@@ -36,10 +39,18 @@ impl CnnScratch {
     pub const fn new() -> Self {
         Self {
             patch: PatchBuf::new(),
-            arena: [0; ACT_ARENA],
+            arena: A8([0; ACT_ARENA]),
             rows: [0; MAX_PATCH],
             tmp: [0; MAX_PATCH],
         }
+    }
+}
+
+impl CnnScratch {
+    /// The activation arena's storage (`2 × ACT_ARENA` bytes, 8-byte aligned), for
+    /// the other uses it is lent to between CNN runs.
+    pub(crate) fn arena_ptr(&mut self) -> *mut u8 {
+        (&raw mut self.arena.0).cast()
     }
 }
 
@@ -91,29 +102,27 @@ impl Layer<'_, '_> {
     }
 }
 
-/// Prepares the DSP weights of `convs` one after the other in `w16` (those that do
-/// not fit run portably).
-fn layers<'c, 'a, const N: usize>(
-    convs: [&'c Conv<'a>; N],
-    path: Path,
-    w16: &mut [i16],
-) -> [Layer<'c, 'a>; N] {
-    let mut at = 0usize;
-    convs.map(|c| {
-        let dsp = match path {
-            Path::Portable => None,
-            Path::Dsp => w16.get_mut(at..).and_then(|w| prepare_w16(c, w)).map(|sh| {
-                let r = (sh, at, Coeffs::new(c));
-                at += sh.len();
+/// Prepares `c`'s DSP weights in `w16` from `*at` on (and advances `*at` past
+/// them), if the path is DSP and they fit; otherwise the layer runs portably.
+/// Layers are built one at a time (each holds ~0.9 KB of coefficients), not as an
+/// array that is mapped and moved.
+fn layer<'c, 'a>(c: &'c Conv<'a>, path: Path, w16: &mut [i16], at: &mut usize) -> Layer<'c, 'a> {
+    let dsp = match path {
+        Path::Portable => None,
+        Path::Dsp => w16
+            .get_mut(*at..)
+            .and_then(|w| prepare_w16(c, w))
+            .map(|sh| {
+                let r = (sh, *at, Coeffs::new(c));
+                *at += sh.len();
                 r
             }),
-        };
-        Layer {
-            c,
-            dsp,
-            patch: usize::from(c.kernel) * usize::from(c.c_in),
-        }
-    })
+    };
+    Layer {
+        c,
+        dsp,
+        patch: usize::from(c.kernel) * usize::from(c.c_in),
+    }
 }
 
 /// One whole convolution layer: `input` holds `len` channel-last rows of `c.c_in`;
@@ -135,7 +144,7 @@ pub fn conv_layer(
         usize::from(c.c_out),
     );
     let nl = conv_out_len(len, k, st)?;
-    let [l] = layers([c], path, w16);
+    let l = layer(c, path, w16, &mut 0);
     let mut tmp = [0i16; MAX_PATCH];
     for (t, o) in out.chunks_exact_mut(co).take(nl).enumerate() {
         let patch = input.get(t * st * ci..(t * st + k) * ci)?;
@@ -163,9 +172,9 @@ fn conv_in_arena(
     let base = ACT_ARENA.checked_sub(len * ci).ok_or(INTERNAL)?;
     for t in 0..nl {
         let p0 = base + t * st * ci;
-        let patch = s.arena.get(p0..p0 + k * ci).ok_or(INTERNAL)?;
+        let patch = s.arena.0.get(p0..p0 + k * ci).ok_or(INTERNAL)?;
         l.load(patch, &mut s.patch, &mut s.tmp);
-        let out = s.arena.get_mut(t * co..(t + 1) * co).ok_or(INTERNAL)?;
+        let out = s.arena.0.get_mut(t * co..(t + 1) * co).ok_or(INTERNAL)?;
         l.compute(w16, &s.patch, &s.tmp, out);
     }
     Ok(nl)
@@ -184,16 +193,36 @@ pub fn run_cnn(
     w16: &mut [i16],
     feats: &mut [i16],
 ) -> Result<(usize, u32), InferError> {
-    let mut saturated = 0u32;
     let n0 = window.len();
     let back = ACT_ARENA.checked_sub(n0).ok_or(INTERNAL)?;
-    let dst = s.arena.get_mut(back..).ok_or(INTERNAL)?;
+    let dst = s.arena.0.get_mut(back..).ok_or(INTERNAL)?;
+    let saturated = quantize_input(window, inv_scale, dst);
+    run_cnn_from_arena(cnn, n0, path, s, w16, feats).map(|n| (n, saturated))
+}
+
+/// The model's int16 input quantiser: `window` into `dst`; returns how many samples
+/// saturated.
+pub(crate) fn quantize_input(window: &[f32], inv_scale: f32, dst: &mut [i16]) -> u32 {
+    let mut saturated = 0u32;
     for (q, &y) in dst.iter_mut().zip(window) {
         let r = libm::rintf(y * inv_scale);
         let c = r.clamp(-32767.0, 32767.0);
         saturated += u32::from(c != r);
         *q = c as i16;
     }
+    saturated
+}
+
+/// [`run_cnn`] on an input of `n0` samples already quantised into the back of the
+/// arena; returns the feature count.
+pub(crate) fn run_cnn_from_arena(
+    cnn: &Cnn<'_>,
+    n0: usize,
+    path: Path,
+    s: &mut CnnScratch,
+    w16: &mut [i16],
+    feats: &mut [i16],
+) -> Result<usize, InferError> {
     let (mut len, mut ch) = (n0, 1usize);
     let mut first = true;
     for st in cnn_plan(cnn) {
@@ -201,89 +230,128 @@ pub fn run_cnn(
             // The previous output (at the front) becomes this stage's input (back).
             let n = len * ch;
             let to = ACT_ARENA.checked_sub(n).ok_or(INTERNAL)?;
-            s.arena.copy_within(..n, to);
+            s.arena.0.copy_within(..n, to);
         }
         first = false;
-        match st {
-            Stage::Pool => {
-                let k = usize::from(cnn.pool_kernel).max(1);
-                let nl = len / k;
-                let base = ACT_ARENA.checked_sub(len * ch).ok_or(INTERNAL)?;
-                for t in 0..nl {
-                    let mut m = [i16::MIN; MAX_CHANNELS];
-                    for j in 0..k {
-                        let r0 = base + (t * k + j) * ch;
-                        let row = s.arena.get(r0..r0 + ch).ok_or(INTERNAL)?;
-                        for (a, &b) in m.iter_mut().zip(row) {
-                            *a = (*a).max(b);
-                        }
-                    }
-                    let out = s.arena.get_mut(t * ch..(t + 1) * ch).ok_or(INTERNAL)?;
-                    out.copy_from_slice(m.get(..ch).ok_or(INTERNAL)?);
-                }
-                len = nl;
-            }
+        // One function per stage kind (not inlined), so their frames (a fused
+        // stage holds two layers' coefficients) never add up on the stack.
+        (len, ch) = match st {
+            Stage::Pool => pool_stage(cnn, s, len, ch)?,
             Stage::Conv(i) => {
                 let c = cnn.convs.get(i).ok_or(INTERNAL)?;
-                let [l] = layers([c], path, w16);
-                len = conv_in_arena(&l, s, w16, len, ch)?;
-                ch = usize::from(c.c_out);
+                conv_stage(c, path, s, w16, len, ch)?
             }
             Stage::Fused(i) => {
                 let a = cnn.convs.get(i).ok_or(INTERNAL)?;
                 let b = cnn.convs.get(i + 1).ok_or(INTERNAL)?;
-                let (k0, s0, c0) = (
-                    usize::from(a.kernel),
-                    usize::from(a.stride),
-                    usize::from(a.c_out),
-                );
-                let (k1, s1, c1) = (
-                    usize::from(b.kernel),
-                    usize::from(b.stride),
-                    usize::from(b.c_out),
-                );
-                let l0 = conv_out_len(len, k0, s0).ok_or(INTERNAL)?;
-                let nl = conv_out_len(l0, k1, s1).ok_or(INTERNAL)?;
-                let [la, lb] = layers([a, b], path, w16);
-                let base = ACT_ARENA.checked_sub(len * ch).ok_or(INTERNAL)?;
-                let keep = k1.saturating_sub(s1);
-                let rl = k1 * c0;
-                if rl > MAX_PATCH {
-                    return Err(INTERNAL);
-                }
-                for t in 0..nl {
-                    // Rows t·s1 .. t·s1 + k1 of the first convolution; the ones the
-                    // previous position computed are shifted down, not recomputed.
-                    let fresh_from = if t == 0 || keep == 0 {
-                        0
-                    } else {
-                        s.rows.copy_within(s1 * c0..rl, 0);
-                        keep
-                    };
-                    for j in fresh_from..k1 {
-                        let r = t * s1 + j;
-                        let p0 = base + r * s0 * ch;
-                        let patch = s.arena.get(p0..p0 + k0 * ch).ok_or(INTERNAL)?;
-                        la.load(patch, &mut s.patch, &mut s.tmp);
-                        let dst = s.rows.get_mut(j * c0..(j + 1) * c0).ok_or(INTERNAL)?;
-                        la.compute(w16, &s.patch, &s.tmp, dst);
-                    }
-                    let rows = s.rows.get(..rl).ok_or(INTERNAL)?;
-                    lb.load(rows, &mut s.patch, &mut s.tmp);
-                    let out = s.arena.get_mut(t * c1..(t + 1) * c1).ok_or(INTERNAL)?;
-                    lb.compute(w16, &s.patch, &s.tmp, out);
-                }
-                len = nl;
-                ch = c1;
+                fused_stage(a, b, path, s, w16, len, ch)?
             }
-        }
+        };
     }
     let n = len * ch;
     feats
         .get_mut(..n)
         .ok_or(INTERNAL)?
-        .copy_from_slice(s.arena.get(..n).ok_or(INTERNAL)?);
-    Ok((n, saturated))
+        .copy_from_slice(s.arena.0.get(..n).ok_or(INTERNAL)?);
+    Ok(n)
+}
+
+/// Max-pool stage over the arena; returns the output length and channels.
+#[inline(never)]
+fn pool_stage(
+    cnn: &Cnn<'_>,
+    s: &mut CnnScratch,
+    len: usize,
+    ch: usize,
+) -> Result<(usize, usize), InferError> {
+    let k = usize::from(cnn.pool_kernel).max(1);
+    let nl = len / k;
+    let base = ACT_ARENA.checked_sub(len * ch).ok_or(INTERNAL)?;
+    for t in 0..nl {
+        let mut m = [i16::MIN; MAX_CHANNELS];
+        for j in 0..k {
+            let r0 = base + (t * k + j) * ch;
+            let row = s.arena.0.get(r0..r0 + ch).ok_or(INTERNAL)?;
+            for (a, &b) in m.iter_mut().zip(row) {
+                *a = (*a).max(b);
+            }
+        }
+        let out = s.arena.0.get_mut(t * ch..(t + 1) * ch).ok_or(INTERNAL)?;
+        out.copy_from_slice(m.get(..ch).ok_or(INTERNAL)?);
+    }
+    Ok((nl, ch))
+}
+
+/// One convolution stage over the arena; returns the output length and channels.
+#[inline(never)]
+fn conv_stage(
+    c: &Conv<'_>,
+    path: Path,
+    s: &mut CnnScratch,
+    w16: &mut [i16],
+    len: usize,
+    ch: usize,
+) -> Result<(usize, usize), InferError> {
+    let l = layer(c, path, w16, &mut 0);
+    Ok((conv_in_arena(&l, s, w16, len, ch)?, usize::from(c.c_out)))
+}
+
+/// Two fused convolutions over the arena, the first computed row by row into the
+/// line buffer; returns the output length and channels.
+#[inline(never)]
+fn fused_stage(
+    a: &Conv<'_>,
+    b: &Conv<'_>,
+    path: Path,
+    s: &mut CnnScratch,
+    w16: &mut [i16],
+    len: usize,
+    ch: usize,
+) -> Result<(usize, usize), InferError> {
+    let (k0, s0, c0) = (
+        usize::from(a.kernel),
+        usize::from(a.stride),
+        usize::from(a.c_out),
+    );
+    let (k1, s1, c1) = (
+        usize::from(b.kernel),
+        usize::from(b.stride),
+        usize::from(b.c_out),
+    );
+    let l0 = conv_out_len(len, k0, s0).ok_or(INTERNAL)?;
+    let nl = conv_out_len(l0, k1, s1).ok_or(INTERNAL)?;
+    let mut at = 0;
+    let la = layer(a, path, w16, &mut at);
+    let lb = layer(b, path, w16, &mut at);
+    let base = ACT_ARENA.checked_sub(len * ch).ok_or(INTERNAL)?;
+    let keep = k1.saturating_sub(s1);
+    let rl = k1 * c0;
+    if rl > MAX_PATCH {
+        return Err(INTERNAL);
+    }
+    for t in 0..nl {
+        // Rows t·s1 .. t·s1 + k1 of the first convolution; the ones the
+        // previous position computed are shifted down, not recomputed.
+        let fresh_from = if t == 0 || keep == 0 {
+            0
+        } else {
+            s.rows.copy_within(s1 * c0..rl, 0);
+            keep
+        };
+        for j in fresh_from..k1 {
+            let r = t * s1 + j;
+            let p0 = base + r * s0 * ch;
+            let patch = s.arena.0.get(p0..p0 + k0 * ch).ok_or(INTERNAL)?;
+            la.load(patch, &mut s.patch, &mut s.tmp);
+            let dst = s.rows.get_mut(j * c0..(j + 1) * c0).ok_or(INTERNAL)?;
+            la.compute(w16, &s.patch, &s.tmp, dst);
+        }
+        let rows = s.rows.get(..rl).ok_or(INTERNAL)?;
+        lb.load(rows, &mut s.patch, &mut s.tmp);
+        let out = s.arena.0.get_mut(t * c1..(t + 1) * c1).ok_or(INTERNAL)?;
+        lb.compute(w16, &s.patch, &s.tmp, out);
+    }
+    Ok((nl, c1))
 }
 
 /// Feature offset of input `i` in the concatenated features.

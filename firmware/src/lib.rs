@@ -41,5 +41,7 @@ pub mod build;
 #[cfg(all(feature = "board-qemu", target_os = "none"))]
 pub mod board;
 
-pub use model::{LoadError, Model, load};
-pub use posterior::{InferError, PosteriorStats, Scratch, Summaries, Summary, summarize};
+pub use model::{LoadError, Model, load, load_into};
+pub use posterior::{
+    InferError, PosteriorStats, Scratch, Summaries, Summary, WindowStream, summarize,
+};

@@ -9,6 +9,7 @@ use crate::le::Le;
 use crate::limits::*;
 use cardiotwin_shared::{SignalConfig, SignalKind};
 use core::fmt;
+use core::mem::MaybeUninit;
 use serde::Deserialize;
 
 /// Why a byte string is not a usable model.
@@ -669,7 +670,27 @@ fn validate(
 }
 
 /// Parses and validates a `.ctm` model. Never panics, whatever the bytes.
+///
+/// Returns the [`Model`] by value (≈ 3.4 KB on the M4); a board with a small stack
+/// loads into a slot of its own with [`load_into`] instead.
 pub fn load(bytes: &[u8]) -> Result<Model<'_>, LoadError> {
+    let mut slot = MaybeUninit::uninit();
+    load_into(bytes, &mut slot).cloned()
+}
+
+/// [`load`] into `slot` (a `static` on a board): the model is decoded in place, so
+/// neither it nor a `Result` holding it is ever on the stack. Returns the model in
+/// the slot (on error the slot holds nothing usable; load again to reuse it).
+pub fn load_into<'a, 's>(
+    bytes: &'a [u8],
+    slot: &'s mut MaybeUninit<Model<'a>>,
+) -> Result<&'s Model<'a>, LoadError> {
+    let payload = check_container(bytes)?;
+    parse_payload_into(payload, slot)
+}
+
+/// The payload of a `.ctm` file whose header (magic, version, length, CRC) checks.
+fn check_container(bytes: &[u8]) -> Result<&[u8], LoadError> {
     let (head, payload) = bytes
         .split_at_checked(format::HEADER_LEN)
         .ok_or(LoadError::TooShort { len: bytes.len() })?;
@@ -703,15 +724,13 @@ pub fn load(bytes: &[u8]) -> Result<Model<'_>, LoadError> {
             actual,
         });
     }
-    parse_payload(payload)
+    Ok(payload)
 }
 
-/// One payload field from `de`.
-#[inline(never)]
-fn field<'a, T: Deserialize<'a>>(
-    de: &mut postcard::Deserializer<'a, postcard::de_flavors::Slice<'a>>,
-) -> Result<T, LoadError> {
-    T::deserialize(de).map_err(|e| LoadError::Malformed {
+type De<'a> = postcard::Deserializer<'a, postcard::de_flavors::Slice<'a>>;
+
+fn malformed(e: postcard::Error) -> LoadError {
+    LoadError::Malformed {
         what: match e {
             postcard::Error::DeserializeUnexpectedEnd => "truncated",
             postcard::Error::DeserializeBadVarint => "bad varint",
@@ -721,45 +740,130 @@ fn field<'a, T: Deserialize<'a>>(
             postcard::Error::DeserializeBadOption => "bad option tag",
             _ => "postcard decoding failed",
         },
-    })
+    }
+}
+
+/// One payload field from `de`, written into `dst`.
+#[inline(never)]
+fn field<'a, T: Deserialize<'a>>(de: &mut De<'a>, dst: &mut T) -> Result<(), LoadError> {
+    *dst = T::deserialize(de).map_err(malformed)?;
+    Ok(())
+}
+
+/// A postcard list decoded element by element into an existing `heapless::Vec`
+/// (what `heapless`'s own `Deserialize` does, without building the whole list on
+/// the stack and moving it): the same bytes accepted, the same errors.
+struct ListInto<'v, T, const N: usize>(&'v mut heapless::Vec<T, N>);
+
+impl<'de, T: Deserialize<'de>, const N: usize> serde::de::Visitor<'de> for ListInto<'_, T, N> {
+    type Value = ();
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a sequence")
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        self.0.clear();
+        while let Some(v) = seq.next_element()? {
+            if self.0.push(v).is_err() {
+                return Err(serde::de::Error::invalid_length(N + 1, &self));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One list field from `de`, decoded in place into `dst`.
+#[inline(never)]
+fn list<'a, T: Deserialize<'a>, const N: usize>(
+    de: &mut De<'a>,
+    dst: &mut heapless::Vec<T, N>,
+) -> Result<(), LoadError> {
+    serde::Deserializer::deserialize_seq(de, ListInto(dst)).map_err(malformed)
+}
+
+/// An empty model in `slot`, the start of an in-place decode: field by field, so
+/// only the lengths are written (no model-sized temporary on the stack).
+fn empty_in<'s, 'a>(slot: &'s mut MaybeUninit<Model<'a>>) -> &'s mut Model<'a> {
+    use core::ptr::addr_of_mut;
+    let m = slot.as_mut_ptr();
+    // SAFETY: every field of `Model` (and of its `Payload` and `Flow`) is written
+    // below through raw pointers into the slot before the reference is made, so the
+    // reference points to a fully initialised value.
+    unsafe {
+        addr_of_mut!((*m).p.window_len).write(0);
+        addr_of_mut!((*m).p.inputs).write(heapless::Vec::new());
+        addr_of_mut!((*m).p.cnns).write(heapless::Vec::new());
+        addr_of_mut!((*m).p.projection).write(None);
+        addr_of_mut!((*m).p.flow.dim).write(0);
+        addr_of_mut!((*m).p.flow.log_scale_bound).write(0.0);
+        addr_of_mut!((*m).p.flow.context).write(0);
+        addr_of_mut!((*m).p.flow.context_qmax).write(0);
+        addr_of_mut!((*m).p.flow.transforms).write(heapless::Vec::new());
+        addr_of_mut!((*m).p.flow.perms).write(heapless::Vec::new());
+        addr_of_mut!((*m).p.biomarkers).write(heapless::Vec::new());
+        addr_of_mut!((*m).kinds).write(heapless::Vec::new());
+        addr_of_mut!((*m).per_signal).write(heapless::Vec::new());
+        addr_of_mut!((*m).features).write(0);
+        addr_of_mut!((*m).context).write(0);
+        &mut *m
+    }
 }
 
 /// Decodes and validates a payload without the container (the fuzz and property
 /// tests use it to reach the parser past the CRC).
 pub fn parse_payload(payload: &[u8]) -> Result<Model<'_>, LoadError> {
-    // Field by field (postcard writes a struct as its fields in order, nothing
-    // else): the derived `Payload` visitor would hold every field and the finished
-    // struct on the stack at once (~7 KB on the M4), on top of this frame.
+    let mut slot = MaybeUninit::uninit();
+    parse_payload_into(payload, &mut slot).cloned()
+}
+
+/// [`parse_payload`] into `slot` (see [`load_into`]).
+pub fn parse_payload_into<'a, 's>(
+    payload: &'a [u8],
+    slot: &'s mut MaybeUninit<Model<'a>>,
+) -> Result<&'s Model<'a>, LoadError> {
+    let m = empty_in(slot);
+    decode_into(payload, m)?;
+    Ok(m)
+}
+
+#[inline(never)]
+fn decode_into<'a>(payload: &'a [u8], m: &mut Model<'a>) -> Result<(), LoadError> {
+    // Field by field, each list element by element, straight into the model
+    // (postcard writes a struct as its fields in order, nothing else): the derived
+    // visitors would hold every field, the finished lists and structs on the stack
+    // at once and move them (~16 KB on the M4).
     let mut de = postcard::Deserializer::from_bytes(payload);
-    let p = Payload {
-        window_len: field(&mut de)?,
-        inputs: field(&mut de)?,
-        cnns: field(&mut de)?,
-        projection: field(&mut de)?,
-        flow: field(&mut de)?,
-        biomarkers: field(&mut de)?,
-    };
+    let p = &mut m.p;
+    field(&mut de, &mut p.window_len)?;
+    list(&mut de, &mut p.inputs)?;
+    list(&mut de, &mut p.cnns)?;
+    field(&mut de, &mut p.projection)?;
+    let f = &mut p.flow;
+    field(&mut de, &mut f.dim)?;
+    field(&mut de, &mut f.log_scale_bound)?;
+    field(&mut de, &mut f.context)?;
+    field(&mut de, &mut f.context_qmax)?;
+    list(&mut de, &mut f.transforms)?;
+    list(&mut de, &mut f.perms)?;
+    list(&mut de, &mut p.biomarkers)?;
     let rest = de.finalize().unwrap_or(&[]);
     if !rest.is_empty() {
         return Err(LoadError::Malformed {
             what: "bytes after the payload",
         });
     }
-    let mut per_signal = heapless::Vec::new();
-    let (features, context) = validate(&p, &mut per_signal)?;
-    let mut kinds = heapless::Vec::new();
-    for i in &p.inputs {
-        kinds
+    m.per_signal.clear();
+    let (features, context) = validate(&m.p, &mut m.per_signal)?;
+    m.features = features;
+    m.context = context;
+    m.kinds.clear();
+    for i in &m.p.inputs {
+        m.kinds
             .push(i.kind)
             .map_err(|_| invalid("inputs", "at most 3 signals"))?;
     }
-    Ok(Model {
-        p,
-        kinds,
-        per_signal,
-        features,
-        context,
-    })
+    Ok(())
 }
 
 impl<'a> Model<'a> {

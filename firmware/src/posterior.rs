@@ -10,6 +10,7 @@ use crate::kernels::{Path, fastmath};
 use crate::limits::*;
 use crate::model::Model;
 use crate::rng::Rng;
+use cardiotwin_shared::Stream;
 use core::fmt;
 
 /// Why inference refused or failed.
@@ -63,6 +64,8 @@ pub enum InferError {
         /// What was wrong.
         what: &'static str,
     },
+    /// [`Model::embed_stream`] without a finished window in [`Scratch::stream`].
+    NoWindow,
     /// A shape the loader validated did not fit at run time (a bug, never a panic).
     Internal {
         /// Which buffer.
@@ -99,6 +102,7 @@ impl fmt::Display for InferError {
                 write!(f, "{buffer} holds {got} values; {needed} needed")
             }
             Self::NotEmbedded => write!(f, "sample() called before embed() on this scratch"),
+            Self::NoWindow => write!(f, "embed_stream() without a finished window in the stream"),
             Self::BadSummaryInput { what } => write!(f, "summaries: {what}"),
             Self::Internal { what } => write!(f, "internal error: {what}"),
         }
@@ -119,15 +123,40 @@ union Shared {
 
 const _: () = assert!(core::mem::size_of::<FlowScratch>() <= 2 * MAX_CONV_W16);
 
+/// The preprocessing stream a [`Scratch`] lends ([`Scratch::stream`]).
+pub type WindowStream = Stream<WINDOW_LEN>;
+
+/// What the CNN's activation arena holds between CNN runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Lent {
+    /// Integers (activations, or samples written as f32 bits).
+    Ints,
+    /// A [`WindowStream`] at its start.
+    Stream,
+}
+
+// The stream sits at the start of the arena, the quantised window is written to its
+// back (`WINDOW_LEN` int16) while the stream's window is read: they must not overlap.
+const _: () = assert!(
+    core::mem::size_of::<WindowStream>() + 2 * WINDOW_LEN <= 2 * ACT_ARENA
+        && core::mem::align_of::<WindowStream>() <= 8
+);
+
 /// Fixed-size working memory of one inference (no heap; `const` so a board can put it
 /// in a static, the host boxes it).
-#[derive(Clone)]
+///
+/// Its CNN activation arena (24 KiB) is dead between CNN runs, and is lent out then:
+/// to the preprocessing stream of the next signal ([`Scratch::stream`], embedded by
+/// [`Model::embed_stream`]) and, after the last signal, to the posterior samples
+/// ([`Model::sample_in_scratch`]), so a board needs no RAM of its own for either.
+/// (Not `Clone`: the arena may hold a stream.)
 pub struct Scratch {
     cnn: CnnScratch,
     shared: Shared,
     feats: [i16; MAX_FEATURES],
     ctx16: [i16; MAX_CONTEXT],
     embedded: bool,
+    lent: Lent,
 }
 
 impl fmt::Debug for Scratch {
@@ -149,6 +178,41 @@ impl Scratch {
             feats: [0; MAX_FEATURES],
             ctx16: [0; MAX_CONTEXT],
             embedded: false,
+            lent: Lent::Ints,
+        }
+    }
+
+    /// A preprocessing stream for the next signal, in the CNN's activation arena
+    /// (idle, or as the last call left it: [`WindowStream::configure`] it, push the
+    /// raw samples until a window is ready, then [`Model::embed_stream`]). Running a
+    /// CNN or sampling into the scratch ends it (the next call starts an idle one).
+    pub fn stream(&mut self) -> &mut WindowStream {
+        let p = self.cnn.arena_ptr().cast::<WindowStream>();
+        if self.lent != Lent::Stream {
+            const IDLE: WindowStream = WindowStream::idle();
+            // SAFETY: the arena is 8-byte aligned and large enough (asserted above);
+            // nothing else references it while `self` is borrowed mutably.
+            unsafe { p.write(IDLE) };
+            self.lent = Lent::Stream;
+        }
+        // SAFETY: a stream was written there (just now, or by an earlier call: `lent`
+        // says so), and the reference borrows `self` mutably.
+        unsafe { &mut *p }
+    }
+
+    /// Gives the arena back to the integers: a stream in it is overwritten with zeros
+    /// (its padding bytes are not valid integers).
+    fn end_stream(&mut self) {
+        if self.lent == Lent::Stream {
+            // SAFETY: the stream's bytes, inside the arena; no reference to it lives.
+            unsafe {
+                core::ptr::write_bytes(
+                    self.cnn.arena_ptr(),
+                    0,
+                    core::mem::size_of::<WindowStream>(),
+                )
+            };
+            self.lent = Lent::Ints;
         }
     }
 
@@ -248,6 +312,7 @@ impl<'a> Model<'a> {
         path: Path,
     ) -> Result<u32, InferError> {
         scratch.embedded = false;
+        scratch.end_stream();
         let ns = self.signals().len();
         let (Some(cnn), Some(input)) = (self.payload().cnns.get(i), self.payload().inputs.get(i))
         else {
@@ -280,6 +345,76 @@ impl<'a> Model<'a> {
         // the union was initialised whole (through its larger field).
         let w16 = unsafe { &mut shared.w16.0 };
         let (_, sat) = embed::run_cnn(cnn, input.inv_scale, window, path, cs, w16, dst)?;
+        Ok(sat)
+    }
+
+    /// [`Model::embed_signal`] of the window in [`Scratch::stream`] (which ends the
+    /// stream): the window is quantised straight out of the arena, so it never needs
+    /// RAM of its own.
+    pub fn embed_stream(&self, i: usize, scratch: &mut Scratch) -> Result<u32, InferError> {
+        self.embed_stream_with(i, scratch, Path::DEFAULT)
+    }
+
+    /// [`Model::embed_stream`] with an explicit kernel path.
+    pub fn embed_stream_with(
+        &self,
+        i: usize,
+        scratch: &mut Scratch,
+        path: Path,
+    ) -> Result<u32, InferError> {
+        scratch.embedded = false;
+        let ns = self.signals().len();
+        let (Some(cnn), Some(input)) = (self.payload().cnns.get(i), self.payload().inputs.get(i))
+        else {
+            return Err(InferError::WrongSignalCount {
+                expected: ns,
+                got: i + 1,
+            });
+        };
+        if scratch.lent != Lent::Stream {
+            return Err(InferError::NoWindow);
+        }
+        let n0 = self.window_len();
+        let back = ACT_ARENA
+            .checked_sub(n0)
+            .ok_or(InferError::Internal { what: "window" })?;
+        let base = scratch.cnn.arena_ptr();
+        // SAFETY: `lent` says a stream is at the start of the arena; the window is
+        // read through a shared reference to it while the quantised input is written
+        // through a slice of the arena's last `n0` int16, which the assertion above
+        // keeps clear of the stream's bytes; neither outlives this block.
+        let sat = unsafe {
+            let stream = &*base.cast::<WindowStream>();
+            let Some(window) = stream.window() else {
+                return Err(InferError::NoWindow);
+            };
+            if window.len() != n0 {
+                return Err(InferError::WrongWindowLength {
+                    signal: i,
+                    expected: n0,
+                    got: window.len(),
+                });
+            }
+            if let Some(index) = window.iter().position(|v| !v.is_finite()) {
+                return Err(InferError::NonFinite { signal: i, index });
+            }
+            let dst = core::slice::from_raw_parts_mut(base.cast::<i16>().add(back), n0);
+            embed::quantize_input(window, input.inv_scale, dst)
+        };
+        scratch.end_stream();
+        let off = embed::feature_offset(self, i);
+        let Scratch {
+            cnn: cs,
+            shared,
+            feats,
+            ..
+        } = scratch;
+        let dst = feats
+            .get_mut(off..)
+            .ok_or(InferError::Internal { what: "features" })?;
+        // SAFETY: see `embed_signal_with`.
+        let w16 = unsafe { &mut shared.w16.0 };
+        embed::run_cnn_from_arena(cnn, n0, path, cs, w16, dst)?;
         Ok(sat)
     }
 
@@ -331,6 +466,56 @@ impl<'a> Model<'a> {
         if !scratch.embedded {
             return Err(InferError::NotEmbedded);
         }
+        self.draw(n, seed, sampler, scratch.flow(), samples, log_q)
+    }
+
+    /// [`Model::sample`] into the scratch's activation arena (free once the last
+    /// signal is embedded) instead of the caller's buffers: returns `(samples,
+    /// log_q)`, valid until the scratch is next used. Holds `n × (dim + 1) ≤ 6144`
+    /// values (256 draws of 16 biomarkers fit), otherwise
+    /// [`InferError::BufferTooSmall`].
+    pub fn sample_in_scratch<'s>(
+        &self,
+        n: usize,
+        seed: u64,
+        scratch: &'s mut Scratch,
+    ) -> Result<(&'s [f32], &'s [f32]), InferError> {
+        if !scratch.embedded {
+            return Err(InferError::NotEmbedded);
+        }
+        let d = self.dim();
+        let room = ACT_ARENA / 2;
+        let need = n.saturating_mul(d + 1);
+        if need > room {
+            return Err(InferError::BufferTooSmall {
+                buffer: "scratch arena (samples and log_q)",
+                needed: need,
+                got: room,
+            });
+        }
+        scratch.end_stream();
+        let base = scratch.cnn.arena_ptr().cast::<f32>();
+        // SAFETY: the arena is 8-byte aligned, `room` f32 long, holds only
+        // initialised integers (`end_stream`), valid f32 bits; the slice borrows
+        // the scratch (through `'s`) and is disjoint from the flow's scratch.
+        let all = unsafe { core::slice::from_raw_parts_mut(base, room) };
+        let (samples, rest) = all.split_at_mut(n * d);
+        let log_q = rest.get_mut(..n).unwrap_or(&mut []);
+        // SAFETY: see `Scratch::flow`.
+        let fs = unsafe { &mut scratch.shared.flow };
+        self.draw(n, seed, Sampler::OnePass, fs, samples, log_q)?;
+        Ok((samples, log_q))
+    }
+
+    fn draw(
+        &self,
+        n: usize,
+        seed: u64,
+        sampler: Sampler,
+        fs: &mut FlowScratch,
+        samples: &mut [f32],
+        log_q: &mut [f32],
+    ) -> Result<(), InferError> {
         let d = self.dim();
         check_buffers(n, d, samples.len(), log_q.len())?;
         let bio = &self.payload().biomarkers;
@@ -341,7 +526,6 @@ impl<'a> Model<'a> {
         }
         let mut rng = Rng::new(seed);
         let plans = flow::plans(self);
-        let fs = scratch.flow();
         for (row, lq) in samples.chunks_exact_mut(d).zip(log_q.iter_mut()).take(n) {
             let lz = flow::sample_one(self, &plans, sampler, &mut rng, fs, row)?;
             let mut jac = -log_std;

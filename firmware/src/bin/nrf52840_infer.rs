@@ -5,14 +5,18 @@
 #![no_main]
 
 use cardiotwin_firmware::demo_infer::{self, MAX_DIM, SAMPLES, SEED};
-use cardiotwin_firmware::{Scratch, Summary, demo, load, summarize};
+use cardiotwin_firmware::{Model, Scratch, Summary, demo, load_into, summarize};
+use core::mem::MaybeUninit;
 use cortex_m::peripheral::DWT;
 use cortex_m_rt::entry;
 
 static MODEL: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.ctm"));
 
 static mut SCRATCH: Scratch = Scratch::new();
-cardiotwin_firmware::board_phases!();
+/// The loaded model (decoded in place: not on the stack). The preprocessing stream
+/// and the samples live in the scratch's CNN arena (`Scratch::stream`,
+/// `Model::sample_in_scratch`).
+static mut MODEL_SLOT: MaybeUninit<Model<'static>> = MaybeUninit::uninit();
 
 /// What the run left for the debugger: status (0 running, 1 ok, 2 error), cycles,
 /// parity digest, summaries.
@@ -45,10 +49,12 @@ static mut RESULT: Result = Result {
 fn run(result: &mut Result) -> Option<()> {
     // SAFETY: the only references to these statics, taken once here.
     let scratch = unsafe { (&raw mut SCRATCH).as_mut()? };
-    let stream = stream_phase();
-    let model = load(MODEL).ok()?;
+    // SAFETY: as above.
+    let slot = unsafe { (&raw mut MODEL_SLOT).as_mut()? };
+    let model = load_into(MODEL, slot).ok()?;
     let d = model.dim();
     for (i, &kind) in model.signals().iter().enumerate() {
+        let stream = scratch.stream();
         stream
             .configure(demo::RATE_HZ, &model.signal_config(i), 0)
             .ok()?;
@@ -62,12 +68,10 @@ fn run(result: &mut Result) -> Option<()> {
         if !done {
             return None;
         }
-        model.embed_signal(i, stream.window()?, scratch).ok()?;
+        model.embed_stream(i, scratch).ok()?;
     }
     model.finish_embed(scratch).ok()?;
-    let (samples, log_q) = out_phase();
-    let th = samples.get_mut(..SAMPLES * d)?;
-    model.sample(SAMPLES, SEED, scratch, th, log_q).ok()?;
+    let (th, log_q) = model.sample_in_scratch(SAMPLES, SEED, scratch).ok()?;
     let sums = summarize(th, log_q, SAMPLES, d).ok()?;
     for (dst, s) in result.summaries.iter_mut().zip(sums.iter()) {
         *dst = *s;

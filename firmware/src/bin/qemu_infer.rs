@@ -8,8 +8,9 @@
 
 use cardiotwin_firmware::board::{self, InstructionCounter};
 use cardiotwin_firmware::demo_infer::{self, MAX_DIM, SAMPLES, SEED};
-use cardiotwin_firmware::{InferError, Scratch, demo, load, summarize};
+use cardiotwin_firmware::{InferError, Model, Scratch, demo, load_into, summarize};
 use cardiotwin_shared::PreprocessError;
+use core::mem::MaybeUninit;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{hprint, hprintln};
 
@@ -17,7 +18,10 @@ static MODEL: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.ctm"));
 const MODEL_NAME: &str = env!("CARDIOTWIN_MODEL_NAME");
 
 static mut SCRATCH: Scratch = Scratch::new();
-cardiotwin_firmware::board_phases!();
+/// The loaded model (decoded in place: not on the stack). The preprocessing stream
+/// and the samples live in the scratch's CNN arena (`Scratch::stream`,
+/// `Model::sample_in_scratch`).
+static mut MODEL_SLOT: MaybeUninit<Model<'static>> = MaybeUninit::uninit();
 
 enum Failure {
     Pre(PreprocessError),
@@ -39,13 +43,18 @@ fn main() -> ! {
     };
     let counter = InstructionCounter::start(p.SYST);
     // SAFETY: the only references to these statics, taken once here.
-    let Some(scratch) = (unsafe { (&raw mut SCRATCH).as_mut() }) else {
+    let (Some(scratch), Some(slot)) = (unsafe { (&raw mut SCRATCH).as_mut() }, unsafe {
+        (&raw mut MODEL_SLOT).as_mut()
+    }) else {
         board::exit(false)
     };
-    let stream = stream_phase();
+    // Peak stack per stage: the watermark is read, then the stack repainted.
+    let mut peaks = [0u32; 5];
+    peaks[0] = board::stack_peak_bytes();
+    board::repaint_stack();
     // (not through `measure`: that would keep a second copy of the model on the stack)
     let t0 = counter.instructions();
-    let model = match load(MODEL) {
+    let model = match load_into(MODEL, slot) {
         Ok(m) => m,
         Err(e) => {
             hprintln!(
@@ -57,6 +66,8 @@ fn main() -> ! {
         }
     };
     let i_load = counter.instructions() - t0;
+    peaks[1] = peaks[1].max(board::stack_peak_bytes());
+    board::repaint_stack();
     let d = model.dim();
     if d > MAX_DIM {
         hprintln!(
@@ -70,6 +81,7 @@ fn main() -> ! {
     for (i, &kind) in model.signals().iter().enumerate() {
         let cfg = model.signal_config(i);
         let (r, n) = counter.measure(|| -> Result<(), PreprocessError> {
+            let stream = scratch.stream();
             stream.configure(demo::RATE_HZ, &cfg, 0)?;
             for k in 0..demo::SAMPLES {
                 if stream.push(demo::sample(kind, k))?.is_some() {
@@ -85,32 +97,36 @@ fn main() -> ! {
         if let Err(e) = r {
             fail(kind.name(), Failure::Pre(e));
         }
-        let Some(w) = stream.window() else {
-            board::exit(false)
-        };
-        let (r, n) = counter.measure(|| model.embed_signal(i, w, scratch));
+        let (r, n) = counter.measure(|| model.embed_stream(i, scratch));
         i_cnn += n;
         match r {
             Ok(s) => saturated += s,
             Err(e) => fail(kind.name(), Failure::Infer(e)),
         }
     }
+    peaks[2] = peaks[2].max(board::stack_peak_bytes());
+    board::repaint_stack();
     let (r, n) = counter.measure(|| model.finish_embed(scratch));
     i_cnn += n;
     if let Err(e) = r {
         fail("context", Failure::Infer(e));
     }
-    let (samples, log_q) = out_phase();
-    let th = samples.get_mut(..SAMPLES * d).unwrap_or(&mut []);
-    let (r, i_flow) = counter.measure(|| model.sample(SAMPLES, SEED, scratch, th, log_q));
-    if let Err(e) = r {
-        fail("sampling", Failure::Infer(e));
-    }
+    peaks[2] = peaks[2].max(board::stack_peak_bytes());
+    board::repaint_stack();
+    let (r, i_flow) = counter.measure(|| model.sample_in_scratch(SAMPLES, SEED, scratch));
+    let (th, log_q) = match r {
+        Ok(s) => s,
+        Err(e) => fail("sampling", Failure::Infer(e)),
+    };
+    peaks[3] = peaks[3].max(board::stack_peak_bytes());
+    board::repaint_stack();
     let (sums, i_sum) = counter.measure(|| summarize(th, log_q, SAMPLES, d));
     let sums = match sums {
         Ok(s) => s,
         Err(e) => fail("summaries", Failure::Infer(e)),
     };
+    peaks[4] = peaks[4].max(board::stack_peak_bytes());
+    board::repaint_stack();
     let digest = demo_infer::digest(th, log_q);
     let crc = MODEL
         .get(10..14)
@@ -153,14 +169,21 @@ fn main() -> ! {
     }
     let total = i_pre + i_cnn + i_flow + i_sum;
     hprintln!(
-        "],\"instructions\":{{\"load\":{},\"preprocess\":{},\"cnn\":{},\"flow\":{},\"summaries\":{},\"total\":{}}},\"stack_peak_bytes\":{},\"stack_reserved_bytes\":{}}}",
+        "],\"instructions\":{{\"load\":{},\"preprocess\":{},\"cnn\":{},\"flow\":{},\"summaries\":{},\"total\":{}}},\"stack_peak_bytes\":{},\"stack_peak_by_stage\":{{\"start\":{},\"load\":{},\"embed\":{},\"flow\":{},\"summaries\":{}}},\"stack_reserved_bytes\":{}}}",
         i_load,
         i_pre,
         i_cnn,
         i_flow,
         i_sum,
         total,
-        board::stack_peak_bytes(),
+        peaks
+            .iter()
+            .fold(board::stack_peak_bytes(), |a, &b| a.max(b)),
+        peaks[0],
+        peaks[1],
+        peaks[2],
+        peaks[3],
+        peaks[4],
         board::stack_reserved_bytes()
     );
     board::exit(true)

@@ -132,3 +132,41 @@ fn errors_not_panics_for_bad_inputs() {
     m.posterior(&[&good[0], &good[1]], 10, 0, &mut s, &mut th, &mut lq)
         .unwrap();
 }
+
+#[test]
+fn arena_stream_and_samples_equal_the_caller_buffer_path() {
+    use cardiotwin_firmware::{InferError, demo, load_into};
+    let (_, bytes) = model_bytes(&synthetic::SyntheticSpec::small(), 7);
+    let mut slot = core::mem::MaybeUninit::uninit();
+    let m = load_into(&bytes, &mut slot).expect("load_into");
+    let mut s = Box::new(Scratch::new());
+    assert_eq!(m.embed_stream(0, &mut s), Err(InferError::NoWindow));
+    let mut windows = Vec::new();
+    for (i, &kind) in m.signals().iter().enumerate() {
+        let stream = s.stream();
+        stream
+            .configure(demo::RATE_HZ, &m.signal_config(i), 0)
+            .expect("configure");
+        let mut k = 0;
+        while stream.push(demo::sample(kind, k)).expect("push").is_none() {
+            k += 1;
+        }
+        windows.push(stream.window().expect("window").to_vec());
+        m.embed_stream(i, &mut s).expect("embed_stream");
+        // The stream ended with the CNN run: no window to embed twice.
+        assert_eq!(m.embed_stream(i, &mut s), Err(InferError::NoWindow));
+    }
+    m.finish_embed(&mut s).expect("finish_embed");
+    let n = 64;
+    let (th, lq) = m
+        .sample_in_scratch(n, 9, &mut s)
+        .expect("sample_in_scratch");
+    let (th, lq) = (th.to_vec(), lq.to_vec());
+    let (rth, rlq) = draw(&bytes, &windows, n, 9, Path::DEFAULT, Sampler::OnePass);
+    assert_eq!(bits(&th), bits(&rth));
+    assert_eq!(bits(&lq), bits(&rlq));
+    assert!(matches!(
+        m.sample_in_scratch(1 << 12, 9, &mut s),
+        Err(InferError::BufferTooSmall { .. })
+    ));
+}

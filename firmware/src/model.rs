@@ -782,6 +782,36 @@ fn list<'a, T: Deserialize<'a>, const N: usize>(
     serde::Deserializer::deserialize_seq(de, ListInto(dst)).map_err(malformed)
 }
 
+/// Compile-time guard for [`empty_in`]: names every field of `Model`, `Payload` and
+/// `Flow` without `..`, so adding a field stops the build here until `empty_in`
+/// initialises it too.
+#[allow(dead_code)]
+fn empty_in_writes_every_field(m: Model<'_>) {
+    let Model {
+        p:
+            crate::format::Payload {
+                window_len: _,
+                inputs: _,
+                cnns: _,
+                projection: _,
+                flow:
+                    crate::format::Flow {
+                        dim: _,
+                        log_scale_bound: _,
+                        context: _,
+                        context_qmax: _,
+                        transforms: _,
+                        perms: _,
+                    },
+                biomarkers: _,
+            },
+        kinds: _,
+        per_signal: _,
+        features: _,
+        context: _,
+    } = m;
+}
+
 /// An empty model in `slot`, the start of an in-place decode: field by field, so
 /// only the lengths are written (no model-sized temporary on the stack).
 fn empty_in<'s, 'a>(slot: &'s mut MaybeUninit<Model<'a>>) -> &'s mut Model<'a> {

@@ -73,10 +73,11 @@ const FLASH_BUDGET: u64 = 256 * 1024;
 const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, the values measured on models/device.ctm (format v3, int16 CNN
-/// activations) plus a margin: nRF52840 image 260,588 B (the flash budget is met and
-/// held), RAM 57,360 B static and 23,496 B stack, 39.07 M instructions.
+/// activations) plus a margin where the budget is not met yet: nRF52840 image
+/// 259,908 B and RAM 47,120 B static + 5,076 B stack = 52,196 B (both budgets met and
+/// held), 39.05 M instructions.
 const FLASH_HELD: u64 = FLASH_BUDGET;
-const RAM_HELD: u64 = 82 * 1024;
+const RAM_HELD: u64 = RAM_BUDGET;
 const INSTRUCTIONS_HELD: u64 = 40_000_000;
 
 #[test]

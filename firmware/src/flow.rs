@@ -2,9 +2,10 @@
 //!
 //! Each MADE's hidden units are stored sorted by degree, so every masked row is a
 //! prefix of its input layer. Inverting a transform needs output i (μ_i, a_i) only
-//! after the variables `0..i` are known; [`invert_one_pass`] computes each hidden
+//! after the variables `0..i` are known; [`invert_lanes`] computes each hidden
 //! unit exactly once, as soon as the variables its degree covers are final, and output
-//! i right after: one conditioner pass per transform. [`invert_naive`] recomputes the
+//! i right after: one conditioner pass per transform, for [`LANES`] draws at once (each
+//! weight row read once for all of them). [`invert_naive`] recomputes the
 //! whole conditioner D times (as the float model's `inverse` does); both give the
 //! same bits, because output i only ever reads final inputs in either order.
 //!
@@ -14,11 +15,11 @@
 //! (ReLU), μ and the raw log-scale come out in f32; α = B·tanh(a/B),
 //! x = z·exp(α) + μ, with `libm` only.
 
-use crate::embed::A8;
 use crate::format::{Made, MadeLayer};
 use crate::kernels::dense::{dot_i8, dot_i8_i16};
-use crate::kernels::dsp::dot_made;
-use crate::kernels::dsp::dot2_made;
+use crate::kernels::dsp::{
+    Bias, LANE_UNITS, LANES, LaneBuf, dot_made, dot4_lanes, lane_index, lanes_block,
+};
 use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
 use crate::limits::*;
@@ -38,19 +39,25 @@ pub struct FlowScratch {
     work: Work,
 }
 
+const _: () = assert!(LANE_UNITS * LANES >= MAX_HIDDEN && LANE_UNITS >= MAX_DIM);
+
 /// Hidden units and quantised variables of the transform being inverted.
+///
+/// Each is a [`LaneBuf`]: [`LANES`] draws in the lane layout for [`invert_lanes`]
+/// (models whose layers fit [`LANE_UNITS`]), or one draw's values in order for the
+/// single-draw samplers.
 #[derive(Debug, Clone, Copy)]
 pub struct Work {
-    h: A8<[[i16; MAX_HIDDEN]; MAX_MADE_LAYERS]>,
-    xq: A8<[i16; MAX_DIM]>,
+    h: [LaneBuf; MAX_MADE_LAYERS],
+    xq: LaneBuf,
 }
 
 impl Work {
     /// Zeroed.
     pub const fn new() -> Self {
         Self {
-            h: A8([[0; MAX_HIDDEN]; MAX_MADE_LAYERS]),
-            xq: A8([0; MAX_DIM]),
+            h: [LaneBuf([0; LANE_UNITS * LANES]); MAX_MADE_LAYERS],
+            xq: LaneBuf([0; LANE_UNITS * LANES]),
         }
     }
 }
@@ -80,7 +87,9 @@ impl Default for FlowScratch {
 /// How a transform is inverted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Sampler {
-    /// Each hidden unit once, in degree order (the default).
+    /// Each hidden unit once, in degree order, [`LANES`] draws at a time (the
+    /// default). A model with a layer wider than [`LANE_UNITS`] falls back to
+    /// [`Sampler::Naive`] (same bits, slower).
     OnePass,
     /// The whole conditioner D times (reference, for tests and cost comparison).
     Naive,
@@ -143,13 +152,24 @@ pub fn ctx_offset(model: &Model<'_>, t: usize) -> usize {
         .sum()
 }
 
+/// `clamp(rint(y · inv), ±32767)` (NaN → 0). Below 2^22 in magnitude,
+/// `(v + 1.5·2^23) − 1.5·2^23` is exactly `rintf(v)` (round half to even: the sum
+/// lies in [2^23, 2^24], where the spacing is 1, and the constant is even), without
+/// `libm`'s call and branches.
 #[inline]
 fn quant_x(y: f32, inv: f32) -> i16 {
-    let r = libm::rintf(y * inv);
-    if r.is_nan() {
+    const ROUNDER: f32 = 12_582_912.0;
+    let v = y * inv;
+    if v.abs() < 4_194_304.0 {
+        let r = (v + ROUNDER) - ROUNDER;
+        return (r as i32).clamp(-32767, 32767) as i16;
+    }
+    if v.is_nan() {
         0
+    } else if v > 0.0 {
+        32767
     } else {
-        r.clamp(-32767.0, 32767.0) as i16
+        -32767
     }
 }
 
@@ -188,6 +208,8 @@ pub struct Plan {
     cnt: [[u16; MAX_DIM]; MAX_MADE_LAYERS],
     /// Start of the log-scale rows in the output weights.
     a_start: usize,
+    /// Every layer fits the lane buffers ([`invert_lanes`] runs).
+    lanes: bool,
 }
 
 /// The [`Plan`] of `m` for `dim` variables and `ctx` context terms, or `None` if any
@@ -201,6 +223,7 @@ pub fn plan(m: &Made<'_>, dim: usize, ctx: usize) -> Option<Plan> {
         nl,
         cnt: [[0; MAX_DIM]; MAX_MADE_LAYERS],
         a_start: 0,
+        lanes: m.layers.iter().all(|l| l.degrees.len() <= LANE_UNITS),
     };
     for (l, layer) in m.layers.iter().enumerate() {
         let units = layer.degrees.len();
@@ -252,42 +275,46 @@ pub fn plan(m: &Made<'_>, dim: usize, ctx: usize) -> Option<Plan> {
     Some(p)
 }
 
-#[inline(always)]
-fn hidden(layer: &MadeLayer<'_>, u: usize, acc: i32) -> i16 {
-    // SAFETY: u < units ≤ the bias/requant lengths, checked by `plan`.
-    let (m, sh) = unsafe {
-        (
-            layer.requant.mult.get_unchecked(u),
-            layer.requant.shift.get_unchecked(u),
-        )
-    };
-    requant_fast(acc, m, sh).clamp(0, 32767) as i16
+/// Lanes of draws: `[lane][variable]`.
+pub type LaneVars = [[f32; MAX_DIM]; LANES];
+
+/// `(z·exp(α) + μ, α)` from the μ and log-scale accumulators (one call per lane:
+/// not inlined, for flash).
+#[inline(never)]
+fn affine(am: i32, aa: i32, sm: f32, sa: f32, bound: f32, z: f32) -> (f32, f32) {
+    let mu = am as f32 * sm;
+    let al = alpha(aa as f32 * sa, bound);
+    (z * fastmath::exp(al) + mu, al)
 }
 
-/// Inverts transform `m` (noise side `z` → data side `y`) computing each hidden unit
-/// once, in degree order, units of the same degree two at a time. Returns Σ α.
-pub fn invert_one_pass(
+/// Inverts transform `m` (noise side `z` → data side `y`) for [`LANES`] draws at
+/// once (`z[lane]`, `y[lane]`, the first `dim` variables), computing each hidden unit
+/// once, in degree order: the units of one degree as one block ([`lanes_block`]),
+/// each weight row read once for all lanes, then output `k` ([`dot4_lanes`]).
+/// Returns Σ α per lane (zeros if `p` does not fit the lanes).
+#[allow(clippy::too_many_arguments)]
+pub fn invert_lanes(
     m: &Made<'_>,
     p: &Plan,
     ctx_term: &[i32],
     bound: f32,
-    z: &[f32],
-    y: &mut [f32],
+    dim: usize,
+    z: &LaneVars,
+    y: &mut LaneVars,
     fs: &mut Work,
-) -> f32 {
-    let dim = z.len().min(y.len()).min(MAX_DIM);
+) -> [f32; LANES] {
+    let mut sum = [0.0f32; LANES];
+    let dim = dim.min(MAX_DIM);
     let nl = p.nl.min(MAX_MADE_LAYERS).min(m.layers.len());
-    if nl == 0 {
-        return 0.0;
+    if nl == 0 || !p.lanes {
+        return sum;
     }
     let mut off = [0usize; MAX_MADE_LAYERS];
     let mut done = [0usize; MAX_MADE_LAYERS];
     let (mut off_mu, mut off_a) = (0usize, p.a_start);
-    let h = &mut fs.h.0;
-    let xq = &mut fs.xq.0;
+    let Work { h, xq } = fs;
     let inv = m.x_inv_scale;
     let ow = m.output_weight.as_i8();
-    let mut sum = 0.0f32;
     for k in 0..dim {
         for (l, layer) in m.layers.iter().enumerate().take(nl) {
             let end = usize::from(p.cnt[l][k]);
@@ -299,62 +326,26 @@ pub fn invert_one_pass(
             let w = layer.weight.as_i8();
             let (lo, hi) = h.split_at_mut(l);
             let Some(out) = hi.first_mut() else { break };
-            let input: &[i16] = match lo.last() {
-                Some(r) if l > 0 => &r[..],
-                _ => &xq[..],
+            let u0 = done[l];
+            let count = end.saturating_sub(u0);
+            let row = w.get(off[l]..).unwrap_or(&[]);
+            let bias = if l == 0 {
+                Bias::Ram(ctx_term)
+            } else {
+                Bias::Le(layer.bias)
             };
-            let mut u = done[l];
-            let mut o = off[l];
-            while u + 1 < end {
-                let Some(wab) = w.get(o..o + 2 * n) else {
-                    break;
-                };
-                let (wa, wb) = wab.split_at(n);
-                let (da, db) = dot2_made(wa, wb, input, n);
-                // SAFETY: u + 1 < end ≤ units ≤ bias and context lengths (`plan`).
-                let (ba, bb) = unsafe {
-                    if l == 0 {
-                        (*ctx_term.get_unchecked(u), *ctx_term.get_unchecked(u + 1))
-                    } else {
-                        (layer.bias.get_unchecked(u), layer.bias.get_unchecked(u + 1))
-                    }
-                };
-                if let Some([sa, sb]) = out.get_mut(u..u + 2) {
-                    *sa = hidden(layer, u, ba.wrapping_add(da));
-                    *sb = hidden(layer, u + 1, bb.wrapping_add(db));
-                }
-                u += 2;
-                o += 2 * n;
-            }
-            if u < end {
-                let d = dot_made(w.get(o..o + n).unwrap_or(&[]), input, n);
-                // SAFETY: u < end ≤ units ≤ bias and context lengths (`plan`).
-                let b = unsafe {
-                    if l == 0 {
-                        *ctx_term.get_unchecked(u)
-                    } else {
-                        layer.bias.get_unchecked(u)
-                    }
-                };
-                if let Some(s) = out.get_mut(u) {
-                    *s = hidden(layer, u, b.wrapping_add(d));
-                }
-                u += 1;
-                o += n;
-            }
-            done[l] = u;
+            let rq = &layer.requant;
+            let input = match lo.last() {
+                Some(prev) if l > 0 => prev,
+                _ => &*xq,
+            };
+            lanes_block(row, n, count, u0, bias, rq, input, out);
+            let o = off[l] + count * n;
+            done[l] = end.max(done[l]);
             off[l] = o;
         }
         let n = usize::from(p.cnt[nl - 1][k]);
-        let hl = &h[nl - 1][..];
-        let (dm, da) = dot2_made(
-            ow.get(off_mu..off_mu + n).unwrap_or(&[]),
-            ow.get(off_a..off_a + n).unwrap_or(&[]),
-            hl,
-            n,
-        );
-        off_mu += n;
-        off_a += n;
+        let Some(hl) = h.get(nl - 1) else { break };
         // SAFETY: k < dim and the output bias/scale hold 2·dim values (`plan`).
         let (bm, ba, sm, sa) = unsafe {
             (
@@ -364,13 +355,21 @@ pub fn invert_one_pass(
                 m.output_scale.get_unchecked(dim + k),
             )
         };
-        let mu = bm.wrapping_add(dm) as f32 * sm;
-        let a = ba.wrapping_add(da) as f32 * sa;
-        let al = alpha(a, bound);
-        let v = z[k] * fastmath::exp(al) + mu;
-        sum += al;
-        y[k] = v;
-        xq[k] = quant_x(v, inv);
+        let mut am = [bm; LANES];
+        let mut aa = [ba; LANES];
+        dot4_lanes(ow.get(off_mu..).unwrap_or(&[]), n, hl, &mut am);
+        dot4_lanes(ow.get(off_a..).unwrap_or(&[]), n, hl, &mut aa);
+        off_mu += n;
+        off_a += n;
+        let at = lane_index(LANE_UNITS, k, 0);
+        for lane in 0..LANES {
+            let (v, al) = affine(am[lane], aa[lane], sm, sa, bound, z[lane][k]);
+            sum[lane] += al;
+            y[lane][k] = v;
+            if let Some(q) = xq.0.get_mut(at + 4 * lane) {
+                *q = quant_x(v, inv);
+            }
+        }
     }
     sum
 }
@@ -390,7 +389,7 @@ pub fn invert_naive(
     let Some(last) = m.layers.get(nl.wrapping_sub(1)) else {
         return 0.0;
     };
-    let h = &mut fs.h.0;
+    let h = &mut fs.h;
     let xq = &mut fs.xq.0;
     for v in y.iter_mut() {
         *v = 0.0;
@@ -413,10 +412,11 @@ pub fn invert_naive(
             };
             let (lo, hi) = h.split_at_mut(l);
             let Some(dst) = hi.first_mut() else { break };
+            let dst = &mut dst.0;
             let input: &[i16] = if l == 0 {
                 &xq[..]
             } else {
-                lo.get(l - 1).map(|r| &r[..]).unwrap_or(&[])
+                lo.get(l - 1).map(|r| &r.0[..]).unwrap_or(&[])
             };
             let (mut off, mut p) = (0usize, 0usize);
             for (o, d) in layer.degrees.iter().enumerate().take(MAX_HIDDEN) {
@@ -435,7 +435,7 @@ pub fn invert_naive(
                 off += p;
             }
         }
-        let hl = h.get(nl - 1).map(|r| &r[..]).unwrap_or(&[]);
+        let hl = h.get(nl - 1).map(|r| &r.0[..]).unwrap_or(&[]);
         let (mut off, mut p) = (0usize, 0usize);
         let mut raw = [0.0f32; 2 * MAX_DIM];
         for (i, r) in raw.iter_mut().enumerate().take(2 * dim) {
@@ -481,12 +481,11 @@ pub fn plans(model: &Model<'_>) -> Plans {
     out
 }
 
-/// Draws one sample: base noise from `rng`, through every transform (noise → data).
-/// Writes the standardised sample into `theta_z` and returns `log q(θ_z | c)`.
+/// Draws one sample with [`invert_naive`]: base noise from `rng`, through every
+/// transform (noise → data). Writes the standardised sample into `theta_z` and
+/// returns `log q(θ_z | c)`.
 pub fn sample_one(
     model: &Model<'_>,
-    plans: &Plans,
-    sampler: Sampler,
     rng: &mut crate::rng::Rng,
     fs: &mut FlowScratch,
     theta_z: &mut [f32],
@@ -513,13 +512,7 @@ pub fn sample_one(
         ct_end = ct_start;
         let xs = x.get(..dim).ok_or(INTERNAL)?;
         let ys = y.get_mut(..dim).ok_or(INTERNAL)?;
-        let sa = match sampler {
-            Sampler::OnePass => {
-                let p = plans.get(t).copied().flatten().ok_or(INTERNAL)?;
-                invert_one_pass(m, &p, ct, f.log_scale_bound, xs, ys, &mut fs.work)
-            }
-            Sampler::Naive => invert_naive(m, ct, f.log_scale_bound, xs, ys, &mut fs.work),
-        };
+        let sa = invert_naive(m, ct, f.log_scale_bound, xs, ys, &mut fs.work);
         log_q -= sa;
         if t > 0 {
             let perm = f.perms.get(t - 1).ok_or(INTERNAL)?;
@@ -537,4 +530,156 @@ pub fn sample_one(
         .ok_or(INTERNAL)?
         .copy_from_slice(x.get(..dim).ok_or(INTERNAL)?);
     Ok(log_q)
+}
+
+/// The plans let [`invert_lanes`] run every transform.
+fn lanes_fit(model: &Model<'_>, plans: &Plans) -> bool {
+    let nt = model.payload().flow.transforms.len();
+    nt <= plans.len() && plans.iter().take(nt).all(|p| p.is_some_and(|p| p.lanes))
+}
+
+/// Draws `log_q.len()` (≤ [`LANES`]) samples with [`invert_lanes`]: the base noise
+/// of draw 0, then of draw 1, … (the order [`sample_one`] would draw them in), then
+/// every transform for all lanes. Writes the standardised samples into `theta_z`
+/// (`log_q.len() × dim`) and `log q(θ_z | c)` into `log_q`.
+fn sample_lanes(
+    model: &Model<'_>,
+    plans: &Plans,
+    rng: &mut crate::rng::Rng,
+    fs: &mut FlowScratch,
+    theta_z: &mut [f32],
+    log_q: &mut [f32],
+) -> Result<(), InferError> {
+    let f = &model.payload().flow;
+    let dim = usize::from(f.dim);
+    if dim == 0 || dim > MAX_DIM || log_q.len() > LANES {
+        return Err(INTERNAL);
+    }
+    let mut x: LaneVars = [[0.0; MAX_DIM]; LANES];
+    let mut y: LaneVars = [[0.0; MAX_DIM]; LANES];
+    let mut lq = [0.0f32; LANES];
+    for ((xs, l), _) in x.iter_mut().zip(lq.iter_mut()).zip(log_q.iter()) {
+        let mut sq = 0.0f32;
+        for v in xs.iter_mut().take(dim) {
+            *v = rng.normal();
+            sq += *v * *v;
+        }
+        *l = -0.5 * sq - dim as f32 * HALF_LN_2PI;
+    }
+    let nt = f.transforms.len();
+    let ctx_len = fs.ctx_term.len();
+    let mut ct_end = ctx_offset(model, nt).min(ctx_len);
+    for t in (0..nt).rev() {
+        let m = f.transforms.get(t).ok_or(INTERNAL)?;
+        let h1 = m.layers.first().map(|l| l.degrees.len()).unwrap_or(0);
+        let ct_start = ct_end.checked_sub(h1).ok_or(INTERNAL)?;
+        let ct = fs.ctx_term.get(ct_start..ct_end).ok_or(INTERNAL)?;
+        ct_end = ct_start;
+        let p = plans.get(t).copied().flatten().ok_or(INTERNAL)?;
+        let sa = invert_lanes(m, &p, ct, f.log_scale_bound, dim, &x, &mut y, &mut fs.work);
+        for (l, s) in lq.iter_mut().zip(sa) {
+            *l -= s;
+        }
+        if t > 0 {
+            let perm = f.perms.get(t - 1).ok_or(INTERNAL)?;
+            for (xs, ys) in x.iter_mut().zip(y.iter()) {
+                for (j, &v) in ys.iter().enumerate().take(dim) {
+                    if let Some(s) = xs.get_mut(usize::from(perm.at(j, 0))) {
+                        *s = v;
+                    }
+                }
+            }
+        } else {
+            x = y;
+        }
+    }
+    for ((row, xs), (l, &v)) in theta_z
+        .chunks_exact_mut(dim)
+        .zip(x.iter())
+        .zip(log_q.iter_mut().zip(lq.iter()))
+    {
+        row.copy_from_slice(xs.get(..dim).ok_or(INTERNAL)?);
+        *l = v;
+    }
+    Ok(())
+}
+
+/// Draws `log_q.len()` samples into `theta_z` (`log_q.len() × dim`, standardised)
+/// and `log_q`: with [`sample_lanes`], [`LANES`] at a time, for
+/// [`Sampler::OnePass`] on a model whose layers fit; one [`sample_one`] per draw
+/// otherwise. Either way the same bits for the same generator state.
+pub fn sample_batch(
+    model: &Model<'_>,
+    plans: &Plans,
+    sampler: Sampler,
+    rng: &mut crate::rng::Rng,
+    fs: &mut FlowScratch,
+    theta_z: &mut [f32],
+    log_q: &mut [f32],
+) -> Result<(), InferError> {
+    let dim = usize::from(model.payload().flow.dim);
+    if dim == 0 || theta_z.len() < log_q.len() * dim {
+        return Err(INTERNAL);
+    }
+    if sampler == Sampler::OnePass && lanes_fit(model, plans) {
+        for (rows, lq) in theta_z.chunks_mut(LANES * dim).zip(log_q.chunks_mut(LANES)) {
+            sample_lanes(model, plans, rng, fs, rows, lq)?;
+        }
+    } else {
+        for (row, lq) in theta_z.chunks_exact_mut(dim).zip(log_q.iter_mut()) {
+            *lq = sample_one(model, rng, fs, row)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rounding trick of [`quant_x`] equals `rintf` + clamp everywhere.
+    #[test]
+    fn quant_x_equals_rintf() {
+        let old = |y: f32, inv: f32| -> i16 {
+            let r = libm::rintf(y * inv);
+            if r.is_nan() {
+                0
+            } else {
+                r.clamp(-32767.0, 32767.0) as i16
+            }
+        };
+        let mut bits = 0x1234_5678u32;
+        for i in 0..400_000u32 {
+            bits ^= bits << 13;
+            bits ^= bits >> 17;
+            bits ^= bits << 5;
+            let y = if i % 2 == 0 {
+                f32::from_bits(bits)
+            } else {
+                (bits as i32 as f32) * 1e-9
+            };
+            for inv in [1.0f32, 4091.93, 2566.2] {
+                assert_eq!(quant_x(y, inv), old(y, inv), "{y} · {inv}");
+            }
+        }
+        for y in [
+            0.5f32,
+            1.5,
+            2.5,
+            -0.5,
+            -1.5,
+            -32767.5,
+            32767.5,
+            32768.0,
+            4_194_303.5,
+            4_194_304.0,
+            -4_194_304.5,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -0.0,
+        ] {
+            assert_eq!(quant_x(y, 1.0), old(y, 1.0), "{y}");
+        }
+    }
 }

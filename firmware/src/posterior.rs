@@ -342,8 +342,14 @@ impl<'a> Model<'a> {
         let mut rng = Rng::new(seed);
         let plans = flow::plans(self);
         let fs = scratch.flow();
-        for (row, lq) in samples.chunks_exact_mut(d).zip(log_q.iter_mut()).take(n) {
-            let lz = flow::sample_one(self, &plans, sampler, &mut rng, fs, row)?;
+        let short = InferError::Internal {
+            what: "output buffers",
+        };
+        let samples = samples.get_mut(..n * d).ok_or(short)?;
+        let log_q = log_q.get_mut(..n).ok_or(short)?;
+        flow::sample_batch(self, &plans, sampler, &mut rng, fs, samples, log_q)?;
+        for (row, lq) in samples.chunks_exact_mut(d).zip(log_q.iter_mut()) {
+            let lz = *lq;
             let mut jac = -log_std;
             for (v, b) in row.iter_mut().zip(bio) {
                 let phi = *v * b.std + b.mean;

@@ -38,6 +38,33 @@ fn bits(v: &[f32]) -> Vec<u32> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
+/// The batched one-pass sampler (4 draws per pass, a partial last batch included)
+/// equals the naive sampler bit for bit, on the small and the device-shaped
+/// (64-wide) synthetic models; a 72-wide model falls back to the naive sampler.
+#[test]
+fn batched_one_pass_equals_naive_for_partial_batches() {
+    let mut wide = synthetic::SyntheticSpec::small();
+    wide.hidden = vec![72, 40];
+    for (spec, seed) in [
+        (synthetic::SyntheticSpec::small(), 3u64),
+        (synthetic::SyntheticSpec::device(), 4),
+        (wide, 5),
+    ] {
+        let (_, bytes) = model_bytes(&spec, seed);
+        let w = synthetic::windows(spec.signals, seed + 20);
+        for n in [1usize, 7, 12] {
+            let a = draw(&bytes, &w, n, seed, Path::DEFAULT, Sampler::OnePass);
+            let c = draw(&bytes, &w, n, seed, Path::DEFAULT, Sampler::Naive);
+            assert_eq!(
+                bits(&a.0),
+                bits(&c.0),
+                "samples vs naive, seed {seed}, n {n}"
+            );
+            assert_eq!(bits(&a.1), bits(&c.1), "log q vs naive, seed {seed}, n {n}");
+        }
+    }
+}
+
 #[test]
 fn one_pass_equals_naive_bit_for_bit() {
     for seed in [1u64, 2, 3] {

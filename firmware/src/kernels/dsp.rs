@@ -289,3 +289,483 @@ pub fn reorder_made_row(row: &mut [i8]) {
         g.swap(1, 2);
     }
 }
+
+#[cfg(not(cardiotwin_dsp))]
+use super::requant::{FAST_MIN_SHIFT, requant_split};
+use crate::format::Requant;
+use crate::le::Le;
+
+/// Draws processed together by [`dot4_lanes`] (the "lanes" of the batched MADE
+/// sampler).
+pub const LANES: usize = 4;
+
+/// Units per lane of a [`LaneBuf`].
+pub const LANE_UNITS: usize = 64;
+/// Bytes of a [`LaneBuf`] (a power of two).
+pub const LANE_BYTES: usize = LANE_UNITS * LANES * 2;
+
+/// [`LANES`] lanes of [`LANE_UNITS`] int16 values in the [`lane_index`] layout,
+/// aligned to its size (the `SMLAD` loops stop at its end).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(512))]
+pub struct LaneBuf(pub [i16; LANE_UNITS * LANES]);
+
+const _: () = assert!(
+    core::mem::size_of::<LaneBuf>() == LANE_BYTES
+        && core::mem::align_of::<LaneBuf>() == LANE_BYTES
+        && LANE_BYTES.is_power_of_two()
+);
+
+/// Element `(u, lane)` of a lane buffer of `cap` units (`cap` a multiple of 4): the
+/// units form groups of 4, stored in reverse group order (group `j` is the
+/// `j`-th block of 16 values counted from the buffer's end), each group holding the
+/// 4 values of lane 0, then lane 1, … So the first `g` groups of every lane are one
+/// contiguous block that ends at the buffer's end, where the `SMLAD` loop stops on
+/// the pointer's low bits (the buffer is aligned to its size).
+#[inline(always)]
+pub const fn lane_index(cap: usize, u: usize, lane: usize) -> usize {
+    (cap / 4 - 1 - u / 4) * 16 + 4 * lane + (u & 3)
+}
+
+/// The `n % 4` natural-order tail of a [`dot_made`] row as one word in the reordered
+/// group layout (zeros past the tail).
+#[inline(always)]
+fn tail_word(w: &[i8], n: usize) -> u32 {
+    let t = w.get(n & !3..n).unwrap_or(&[]);
+    let b = |i: usize| u32::from(t.get(i).copied().unwrap_or(0) as u8);
+    b(0) | (b(1) << 16) | (b(2) << 8)
+}
+
+/// One MADE row (`n` weights, [`dot_made`] layout) against the first `n` units of
+/// all [`LANES`] lanes of `x`: `acc[lane] += Σ w[i]·x[i, lane]`, each weight word
+/// unpacked once for the 4 lanes (nothing if `n` exceeds `w` or [`LANE_UNITS`]).
+///
+/// On the M4 the loop does 2 groups (32 MACs) in 28 instructions: one `LDR` and two
+/// `SXTB16` of the weights, two `LDM`s of 4 input words, 8 `SMLAD`s per group; the
+/// tail group's weight word is built in Rust. Elsewhere plain Rust gives the same
+/// sums.
+#[inline(never)]
+pub fn dot4_lanes(w: &[i8], n: usize, x: &LaneBuf, acc: &mut [i32; LANES]) {
+    if n > LANE_UNITS || w.len() < n {
+        return;
+    }
+    #[cfg(cardiotwin_dsp)]
+    // SAFETY: n ≤ LANE_UNITS, so the ceil(n/4) groups read lie in x, which ends at a
+    // LANE_BYTES boundary (its alignment: the loop's stop); n ≤ w.len() weights are
+    // read (the tail through `tail_word`).
+    unsafe {
+        dot4_lanes_asm(w, n, &x.0, acc)
+    };
+    #[cfg(not(cardiotwin_dsp))]
+    dot4_lanes_plain(w, n, &x.0, acc, LANE_UNITS);
+}
+
+/// [`dot4_lanes`] in plain Rust (`cap` units per lane).
+pub fn dot4_lanes_plain(w: &[i8], n: usize, x: &[i16], acc: &mut [i32; LANES], cap: usize) {
+    let n = n.min(w.len()).min(cap);
+    for g in 0..n.div_ceil(4) {
+        let word = if 4 * g + 4 <= n {
+            match w.get(4 * g..4 * g + 4) {
+                Some(&[a, b, c, d]) => [a, c, b, d],
+                _ => [0; 4],
+            }
+        } else {
+            let t = tail_word(w, n).to_le_bytes();
+            [t[0] as i8, t[2] as i8, t[1] as i8, t[3] as i8]
+        };
+        for (lane, a) in acc.iter_mut().enumerate() {
+            let base = lane_index(cap, 4 * g, lane);
+            let xs = x.get(base..base + 4).unwrap_or(&[0; 4]);
+            let mut s = 0i32;
+            for (&wv, &xv) in word.iter().zip(xs) {
+                s = s.wrapping_add(i32::from(wv) * i32::from(xv));
+            }
+            *a = a.wrapping_add(s);
+        }
+    }
+}
+
+#[cfg(cardiotwin_dsp)]
+macro_rules! lanes_smlad8 {
+    () => {
+        concat!(
+            "ldm r12!, {{r2, r3, r4, r5}}\n",
+            "smlad r0, r9, r2, r0\n",
+            "smlad r0, r8, r3, r0\n",
+            "smlad r1, r9, r4, r1\n",
+            "smlad r1, r8, r5, r1\n",
+            "ldm r12!, {{r2, r3, r4, r5}}\n",
+            "smlad r10, r9, r2, r10\n",
+            "smlad r10, r8, r3, r10\n",
+            "smlad r11, r9, r4, r11\n",
+            "smlad r11, r8, r5, r11\n",
+        )
+    };
+}
+
+#[cfg(cardiotwin_dsp)]
+macro_rules! lanes_group {
+    () => {
+        concat!(
+            "ldr r8, [lr], #-4\n",
+            "sxtb16 r9, r8\n",
+            "sxtb16 r8, r8, ror #8\n",
+            lanes_smlad8!(),
+        )
+    };
+}
+
+/// # Safety
+/// `x` is a [`LaneBuf`]'s values; `n ≤ LANE_UNITS` and `n ≤ w.len()`.
+#[cfg(cardiotwin_dsp)]
+#[inline(always)]
+unsafe fn dot4_lanes_asm(w: &[i8], n: usize, x: &[i16], acc: &mut [i32; LANES]) {
+    let [mut a0, mut a1, mut a2, mut a3] = *acc;
+    let groups = n / 4;
+    let total = n.div_ceil(4);
+    // SAFETY: total ≤ LANE_UNITS / 4 groups, so this stays inside x.
+    let mut px = unsafe { x.as_ptr().add(x.len() - 16 * total) };
+    if n & 3 != 0 {
+        let wt = tail_word(w, n);
+        // SAFETY: reads the tail group (8 words) of x.
+        unsafe {
+            core::arch::asm!(
+                "sxtb16 r9, r8",
+                "sxtb16 r8, r8, ror #8",
+                lanes_smlad8!(),
+                inout("r0") a0, inout("r1") a1, inout("r10") a2, inout("r11") a3,
+                inout("r12") px, inout("r8") wt => _,
+                out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r9") _,
+                options(nostack, readonly, preserves_flags),
+            );
+        }
+    }
+    if groups > 0 {
+        // The full groups from the last one down: weights read backwards, inputs
+        // forwards up to the buffer's end.
+        // SAFETY: groups ≥ 1 and 4·groups ≤ n ≤ w.len().
+        let mut pw = unsafe { w.as_ptr().add(4 * (groups - 1)) };
+        if groups & 1 == 1 {
+            // SAFETY: one group: 1 weight word, 8 input words, all inside the slices.
+            unsafe {
+                core::arch::asm!(
+                    lanes_group!(),
+                    inout("r0") a0, inout("r1") a1, inout("r10") a2, inout("r11") a3,
+                    inout("r12") px, inout("lr") pw,
+                    out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r8") _,
+                    out("r9") _,
+                    options(nostack, readonly, preserves_flags),
+                );
+            }
+        }
+        if groups >= 2 {
+            // SAFETY: an even number of groups is left; the loop ends when px reaches
+            // x's end (BYTES-aligned; every earlier position inside x is not).
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    lanes_group!(),
+                    lanes_group!(),
+                    "tst r12, #{mask}",
+                    "bne 2b",
+                    // (px moves in 32-byte groups: its low 5 bits stay 0; the rest
+                    // fits an immediate)
+                    mask = const (LANE_BYTES - 1) & !31,
+                    inout("r0") a0, inout("r1") a1, inout("r10") a2, inout("r11") a3,
+                    inout("r12") px => _, inout("lr") pw => _,
+                    out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r8") _,
+                    out("r9") _,
+                    options(nostack, readonly),
+                );
+            }
+        }
+        let _ = (px, pw);
+    }
+    *acc = [a0, a1, a2, a3];
+}
+
+/// The first-layer context terms (RAM) or a hidden layer's biases (the payload):
+/// one int32 per unit.
+#[derive(Debug, Clone, Copy)]
+pub enum Bias<'a> {
+    /// Context terms, computed per observation.
+    Ram(&'a [i32]),
+    /// Little-endian int32 biases.
+    Le(Le<'a, i32>),
+}
+
+impl Bias<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Bias::Ram(b) => b.len(),
+            Bias::Le(b) => b.len(),
+        }
+    }
+
+    #[cfg(not(cardiotwin_dsp))]
+    #[inline(always)]
+    fn at(&self, i: usize) -> i32 {
+        match self {
+            Bias::Ram(b) => b.get(i).copied().unwrap_or(0),
+            Bias::Le(b) => b.at(i, 0),
+        }
+    }
+
+    #[cfg(cardiotwin_dsp)]
+    fn as_ptr(&self) -> *const u8 {
+        match self {
+            Bias::Ram(b) => b.as_ptr().cast(),
+            Bias::Le(b) => b.bytes().as_ptr(),
+        }
+    }
+}
+
+/// One degree block of a MADE hidden layer for all [`LANES`] lanes: units
+/// `u0..u0 + count`, whose rows (`n` weights each, [`dot_made`] layout) follow each
+/// other from the start of `w`, against the input lanes `x`:
+/// `out[u, lane] = clamp(requant(bias[u] + Σ w·x), 0, 32767)`. Returns `false` (and
+/// writes nothing) if a length disagrees. On the M4 one `asm!` block runs the whole
+/// block (the [`dot4_lanes`] loop, requantisation and stores); elsewhere plain Rust
+/// gives the same values. Shifts must be 33..=62 (the loader's rule for these
+/// layers).
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub fn lanes_block(
+    w: &[i8],
+    n: usize,
+    count: usize,
+    u0: usize,
+    bias: Bias<'_>,
+    rq: &Requant<'_>,
+    x: &LaneBuf,
+    out: &mut LaneBuf,
+) -> bool {
+    let end = u0 + count;
+    if n > LANE_UNITS
+        || end > LANE_UNITS
+        || end > bias.len()
+        || end > rq.mult.len()
+        || end > rq.shift.len()
+        || count.checked_mul(n).is_none_or(|t| t > w.len())
+    {
+        return false;
+    }
+    if count == 0 {
+        return true;
+    }
+    #[cfg(cardiotwin_dsp)]
+    {
+        // The asm reads each row's tail word whole: the last row goes through a
+        // padded copy where that would read past `w`.
+        let g = n / 4;
+        let (head, last) = if n & 3 == 0 || (count - 1) * n + 4 * g + 4 <= w.len() {
+            (count, false)
+        } else {
+            (count - 1, true)
+        };
+        if head > 0 {
+            // SAFETY: every pointer and length checked above; see `lanes_block_asm`.
+            unsafe { lanes_block_asm(&block_params(w, n, head, u0, bias, rq, x, out)) };
+        }
+        if last {
+            let mut pad = [0i8; LANE_UNITS + 4];
+            let at = (count - 1) * n;
+            if let (Some(d), Some(r)) = (pad.get_mut(..n), w.get(at..at + n)) {
+                d.copy_from_slice(r);
+            }
+            let p = block_params(&pad, n, 1, u0 + count - 1, bias, rq, x, out);
+            // SAFETY: as above, one row of n ≤ LANE_UNITS weights in a padded copy.
+            unsafe { lanes_block_asm(&p) };
+        }
+        true
+    }
+    #[cfg(not(cardiotwin_dsp))]
+    {
+        let mut o = 0usize;
+        for u in u0..end {
+            let mut acc = [bias.at(u); LANES];
+            dot4_lanes_plain(w.get(o..).unwrap_or(&[]), n, &x.0, &mut acc, LANE_UNITS);
+            let s = u32::from(rq.shift.at(u, 62).clamp(FAST_MIN_SHIFT, 62)) - 32;
+            let (m, rc) = (rq.mult.at(u, 0), 1i32 << (s - 1));
+            let at = lane_index(LANE_UNITS, u, 0);
+            if let Some(dst) = out.0.get_mut(at..at + 4 * LANES - 3) {
+                for (lane, &a) in acc.iter().enumerate() {
+                    dst[4 * lane] = requant_split(a, m, rc, s).clamp(0, 32767) as i16;
+                }
+            }
+            o += n;
+        }
+        true
+    }
+}
+
+/// The frame of [`lanes_block_asm`] for `count` rows from `w` (lengths checked by
+/// [`lanes_block`]).
+#[cfg(cardiotwin_dsp)]
+#[allow(clippy::too_many_arguments)]
+fn block_params(
+    w: &[i8],
+    n: usize,
+    count: usize,
+    u0: usize,
+    bias: Bias<'_>,
+    rq: &Requant<'_>,
+    x: &LaneBuf,
+    out: &mut LaneBuf,
+) -> BlockParams {
+    let g = n / 4;
+    let total = n.div_ceil(4).min(LANE_UNITS / 4);
+    let u = u0.min(LANE_UNITS - 1);
+    BlockParams {
+        row: w.as_ptr(),
+        n,
+        bias: bias.as_ptr().wrapping_add(4 * u),
+        mult: rq.mult.bytes().as_ptr().wrapping_add(4 * u),
+        shift: rq.shift.bytes().as_ptr().wrapping_add(u),
+        out: out
+            .0
+            .as_mut_ptr()
+            .wrapping_add(lane_index(LANE_UNITS, u, 0)),
+        u,
+        count,
+        px0: x.0.as_ptr().wrapping_add(x.0.len() - 16 * total),
+        goff: 4 * g.saturating_sub(1),
+        tsh: if n & 3 == 0 { 0 } else { 32 - 8 * (n & 3) },
+        g,
+    }
+}
+
+/// What [`lanes_block_asm`] copies onto its own stack frame (word offsets fixed).
+#[cfg(cardiotwin_dsp)]
+#[repr(C)]
+struct BlockParams {
+    row: *const i8,   // 0: the current row (advances by n)
+    n: usize,         // 4
+    bias: *const u8,  // 8: bias of the current unit (advances by 4)
+    mult: *const u8,  // 12
+    shift: *const u8, // 16
+    out: *mut i16,    // 20: lane 0 of the current unit
+    u: usize,         // 24: the current unit
+    count: usize,     // 28: units left
+    px0: *const i16,  // 32: the first input group read (tail group first)
+    goff: usize,      // 36: byte offset of the last full weight group of a row
+    tsh: usize,       // 40: 32 − 8·(n mod 4), or 0 without a tail
+    g: usize,         // 44: full groups per row
+}
+
+/// # Safety
+/// `p` as [`lanes_block`] builds it: `count ≥ 1` rows of `n` weights (the last
+/// row's tail word readable whole), `count` biases, multipliers and shifts,
+/// the input [`LaneBuf`] holding the `ceil(n/4)` groups from `px0` to its end, the
+/// output [`LaneBuf`] holding units `u..u + count`.
+#[cfg(cardiotwin_dsp)]
+unsafe fn lanes_block_asm(p: &BlockParams) {
+    // SAFETY: see the function's contract; the asm keeps its 48-byte frame below
+    // sp and restores sp before it ends.
+    unsafe {
+        core::arch::asm!(
+            "add r12, r0, #24",
+            "ldm r12, {{r1, r2, r3, r4, r5, r8}}",
+            "push {{r1, r2, r3, r4, r5, r8}}",
+            "ldm r0, {{r1, r2, r3, r4, r5, r8}}",
+            "push {{r1, r2, r3, r4, r5, r8}}",
+            // One unit.
+            "1:",
+            "ldr r2, [sp, #8]",
+            "ldr r0, [r2], #4",
+            "str r2, [sp, #8]",
+            "mov r1, r0",
+            "mov r10, r0",
+            "mov r11, r0",
+            "ldr r12, [sp, #32]",
+            "ldr lr, [sp, #0]",
+            "ldr r2, [sp, #4]",
+            "add r2, lr, r2",
+            "str r2, [sp, #0]",
+            "ldr r2, [sp, #40]",
+            "cbz r2, 3f",
+            // The tail group: the row's last word, masked to its n mod 4 bytes
+            // and its middle bytes swapped into the reordered layout.
+            "ldr r4, [sp, #44]",
+            "ldr r8, [lr, r4, lsl #2]",
+            "lsl r8, r8, r2",
+            "lsr r8, r8, r2",
+            "eor r9, r8, r8, lsr #8",
+            "and r9, r9, #0xff00",
+            "eor r8, r8, r9",
+            "eor r8, r8, r9, lsl #8",
+            "sxtb16 r9, r8",
+            "sxtb16 r8, r8, ror #8",
+            lanes_smlad8!(),
+            "3:",
+            "ldr r4, [sp, #44]",
+            "cmp r4, #0",
+            "beq 5f",
+            "ldr r2, [sp, #36]",
+            "add lr, lr, r2",
+            "tst r4, #1",
+            "beq 4f",
+            lanes_group!(),
+            "tst r12, #{mask}",
+            "beq 5f",
+            "4:",
+            lanes_group!(),
+            lanes_group!(),
+            "tst r12, #{mask}",
+            "bne 4b",
+            // Requantise the 4 lanes and store them.
+            "5:",
+            "ldr r2, [sp, #12]",
+            "ldr r4, [r2], #4",
+            "str r2, [sp, #12]",
+            "ldr r2, [sp, #16]",
+            "ldrb r8, [r2], #1",
+            "str r2, [sp, #16]",
+            "sub r8, r8, #32",
+            "sub r5, r8, #1",
+            "mov r3, #1",
+            "lsl r5, r3, r5",
+            "ldr r9, [sp, #20]",
+            "smull r2, r3, r0, r4",
+            "add r3, r3, r5",
+            "asr r3, r3, r8",
+            "usat r3, #15, r3",
+            "strh r3, [r9]",
+            "smull r2, r3, r1, r4",
+            "add r3, r3, r5",
+            "asr r3, r3, r8",
+            "usat r3, #15, r3",
+            "strh r3, [r9, #8]",
+            "smull r2, r3, r10, r4",
+            "add r3, r3, r5",
+            "asr r3, r3, r8",
+            "usat r3, #15, r3",
+            "strh r3, [r9, #16]",
+            "smull r2, r3, r11, r4",
+            "add r3, r3, r5",
+            "asr r3, r3, r8",
+            "usat r3, #15, r3",
+            "strh r3, [r9, #24]",
+            // The next unit's slot: +1 value, or the next group (32 bytes lower).
+            "ldr r2, [sp, #24]",
+            "and r3, r2, #3",
+            "add r2, r2, #1",
+            "str r2, [sp, #24]",
+            "cmp r3, #3",
+            "ite eq",
+            "subeq r9, r9, #38",
+            "addne r9, r9, #2",
+            "str r9, [sp, #20]",
+            "ldr r2, [sp, #28]",
+            "subs r2, r2, #1",
+            "str r2, [sp, #28]",
+            "bne 1b",
+            "add sp, sp, #48",
+            mask = const (LANE_BYTES - 1) & !31,
+            inout("r0") p as *const BlockParams => _,
+            out("r1") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+            out("r8") _, out("r9") _, out("r10") _, out("r11") _, out("r12") _,
+            out("lr") _,
+        );
+    }
+}

@@ -275,6 +275,12 @@ pub fn plan(m: &Made<'_>, dim: usize, ctx: usize) -> Option<Plan> {
     Some(p)
 }
 
+/// `p.cnt[l][k]` (0 out of range).
+#[inline(always)]
+fn cnt(p: &Plan, l: usize, k: usize) -> usize {
+    usize::from(p.cnt.get(l).and_then(|r| r.get(k)).copied().unwrap_or(0))
+}
+
 /// Lanes of draws: `[lane][variable]`.
 pub type LaneVars = [[f32; MAX_DIM]; LANES];
 
@@ -317,18 +323,17 @@ pub fn invert_lanes(
     let ow = m.output_weight.as_i8();
     for k in 0..dim {
         for (l, layer) in m.layers.iter().enumerate().take(nl) {
-            let end = usize::from(p.cnt[l][k]);
-            let n = if l == 0 {
-                k
-            } else {
-                usize::from(p.cnt[l - 1][k])
-            };
+            let end = cnt(p, l, k);
+            let n = if l == 0 { k } else { cnt(p, l - 1, k) };
             let w = layer.weight.as_i8();
             let (lo, hi) = h.split_at_mut(l);
             let Some(out) = hi.first_mut() else { break };
-            let u0 = done[l];
+            let (Some(dl), Some(ol)) = (done.get_mut(l), off.get_mut(l)) else {
+                break;
+            };
+            let u0 = *dl;
             let count = end.saturating_sub(u0);
-            let row = w.get(off[l]..).unwrap_or(&[]);
+            let row = w.get(*ol..).unwrap_or(&[]);
             let bias = if l == 0 {
                 Bias::Ram(ctx_term)
             } else {
@@ -340,11 +345,10 @@ pub fn invert_lanes(
                 _ => &*xq,
             };
             lanes_block(row, n, count, u0, bias, rq, input, out);
-            let o = off[l] + count * n;
-            done[l] = end.max(done[l]);
-            off[l] = o;
+            *dl = end.max(u0);
+            *ol += count * n;
         }
-        let n = usize::from(p.cnt[nl - 1][k]);
+        let n = cnt(p, nl - 1, k);
         let Some(hl) = h.get(nl - 1) else { break };
         // SAFETY: k < dim and the output bias/scale hold 2·dim values (`plan`).
         let (bm, ba, sm, sa) = unsafe {
@@ -363,9 +367,12 @@ pub fn invert_lanes(
         off_a += n;
         let at = lane_index(LANE_UNITS, k, 0);
         for lane in 0..LANES {
-            let (v, al) = affine(am[lane], aa[lane], sm, sa, bound, z[lane][k]);
+            let zk = z.get(lane).and_then(|r| r.get(k)).copied().unwrap_or(0.0);
+            let (v, al) = affine(am[lane], aa[lane], sm, sa, bound, zk);
             sum[lane] += al;
-            y[lane][k] = v;
+            if let Some(yk) = y.get_mut(lane).and_then(|r| r.get_mut(k)) {
+                *yk = v;
+            }
             if let Some(q) = xq.0.get_mut(at + 4 * lane) {
                 *q = quant_x(v, inv);
             }

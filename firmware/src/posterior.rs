@@ -189,10 +189,13 @@ impl Scratch {
     pub fn stream(&mut self) -> &mut WindowStream {
         let p = self.cnn.arena_ptr().cast::<WindowStream>();
         if self.lent != Lent::Stream {
-            const IDLE: WindowStream = WindowStream::idle();
+            // In place: `p.write(WindowStream::idle())` would keep a 12.7 KB constant
+            // in flash to copy from.
             // SAFETY: the arena is 8-byte aligned and large enough (asserted above);
             // nothing else references it while `self` is borrowed mutably.
-            unsafe { p.write(IDLE) };
+            WindowStream::idle_in(unsafe {
+                &mut *p.cast::<core::mem::MaybeUninit<WindowStream>>()
+            });
             self.lent = Lent::Stream;
         }
         // SAFETY: a stream was written there (just now, or by an earlier call: `lent`

@@ -207,6 +207,36 @@ impl<const N: usize> Stream<N> {
         }
     }
 
+    /// [`Stream::idle`] written into `slot` in place: the ~12 KB of zeroed buffers are
+    /// cleared where they lie, not copied from a constant (which would cost as much
+    /// flash on a device) nor built on the stack. Tested equal to [`Stream::idle`].
+    pub fn idle_in(slot: &mut core::mem::MaybeUninit<Self>) -> &mut Self {
+        use core::ptr::addr_of_mut;
+        let p = slot.as_mut_ptr();
+        // SAFETY: `p` comes from a live `&mut MaybeUninit<Self>` (valid, aligned);
+        // every field is written below (`idle_in_covers_every_field` keeps that true)
+        // before the slot is read as initialised; 0.0f32 is the all-zero bit pattern.
+        unsafe {
+            addr_of_mut!((*p).cfg).write(SignalConfig::default_for(crate::SignalKind::Apw));
+            StreamingResampler::write_idle(addr_of_mut!((*p).resampler));
+            addr_of_mut!((*p).cascade).write(Cascade::EMPTY);
+            addr_of_mut!((*p).offset).write(0);
+            core::ptr::write_bytes(addr_of_mut!((*p).window).cast::<f32>(), 0, N);
+            addr_of_mut!((*p).fill).write(0);
+            addr_of_mut!((*p).ready).write(false);
+            addr_of_mut!((*p).window_ok).write(false);
+            addr_of_mut!((*p).pending).write([0.0; MAX_OUTPUTS_PER_INPUT]);
+            addr_of_mut!((*p).pending_len).write(0);
+            addr_of_mut!((*p).produced).write(0);
+            addr_of_mut!((*p).windows).write(0);
+            addr_of_mut!((*p).stats).write([RawStats::new(); 2]);
+            addr_of_mut!((*p).span).write(None);
+            addr_of_mut!((*p).span_end).write(0);
+            addr_of_mut!((*p).failed).write(None);
+            slot.assume_init_mut()
+        }
+    }
+
     /// Reconfigures in place for one channel at `rate_hz`, first window at model-rate
     /// `offset`, and starts over. On error the stream is left unchanged.
     pub fn configure(
@@ -356,4 +386,28 @@ impl<const N: usize> Stream<N> {
             raw_peak_to_peak: stats.peak_to_peak(),
         }))
     }
+}
+
+/// Compile-time guard for [`Stream::idle_in`]: names every field without `..`, so a
+/// new field stops the build here until `idle_in` writes it too.
+#[allow(dead_code)]
+fn idle_in_covers_every_field<const N: usize>(s: Stream<N>) {
+    let Stream {
+        cfg: _,
+        resampler: _,
+        cascade: _,
+        offset: _,
+        window: _,
+        fill: _,
+        ready: _,
+        window_ok: _,
+        pending: _,
+        pending_len: _,
+        produced: _,
+        windows: _,
+        stats: _,
+        span: _,
+        span_end: _,
+        failed: _,
+    } = s;
 }

@@ -174,6 +174,27 @@ impl Resampler {
         }
     }
 
+    /// Writes [`Resampler::identity`] to `p` field by field: its 4 KB table is zeroed
+    /// in place instead of copied from a constant (no flash image, no stack copy).
+    ///
+    /// # Safety
+    /// `p` must be valid for writes and aligned for `Resampler`.
+    pub(crate) unsafe fn write_identity(p: *mut Self) {
+        use core::ptr::addr_of_mut;
+        // SAFETY: the caller's contract; 0.0f32 is the all-zero bit pattern.
+        unsafe {
+            addr_of_mut!((*p).rate_hz).write(MODEL_RATE_HZ);
+            addr_of_mut!((*p).up).write(1);
+            addr_of_mut!((*p).down).write(1);
+            addr_of_mut!((*p).half_taps).write(0);
+            addr_of_mut!((*p).inv_table_step).write(1.0);
+            addr_of_mut!((*p).bank).write(false);
+            let t = addr_of_mut!((*p).table).cast::<f32>();
+            core::ptr::write_bytes(t, 0, TABLE_INTERVALS + 2);
+            t.write(1.0);
+        }
+    }
+
     /// Builds the resampler for `rate_hz` (integer, 25..=2000 Hz).
     pub fn new(rate_hz: u32) -> Result<Self, PreprocessError> {
         let mut r = Self::identity();
@@ -420,6 +441,25 @@ impl StreamingResampler {
         }
     }
 
+    /// Writes [`StreamingResampler::idle`] to `p` field by field (see
+    /// [`Resampler::write_identity`]).
+    ///
+    /// # Safety
+    /// `p` must be valid for writes and aligned for `StreamingResampler`.
+    pub(crate) unsafe fn write_idle(p: *mut Self) {
+        use core::ptr::addr_of_mut;
+        // SAFETY: the caller's contract; 0.0f32 is the all-zero bit pattern.
+        unsafe {
+            Resampler::write_identity(addr_of_mut!((*p).resampler));
+            core::ptr::write_bytes(addr_of_mut!((*p).ring).cast::<f32>(), 0, 2 * HISTORY);
+            addr_of_mut!((*p).pos).write(0);
+            addr_of_mut!((*p).received).write(0);
+            addr_of_mut!((*p).emitted).write(0);
+            addr_of_mut!((*p).next_index).write(0);
+            addr_of_mut!((*p).next_phase).write(0);
+        }
+    }
+
     /// Rebuilds for `rate_hz` in place and forgets all history.
     pub fn rebuild(&mut self, rate_hz: u32) -> Result<(), PreprocessError> {
         self.resampler.rebuild(rate_hz)?;
@@ -479,4 +519,28 @@ impl StreamingResampler {
         }
         out
     }
+}
+
+/// Compile-time guard for the `write_*` initialisers: names every field without `..`,
+/// so a new field stops the build here until they write it too.
+#[allow(dead_code)]
+fn write_idle_covers_every_field(r: StreamingResampler) {
+    let StreamingResampler {
+        resampler:
+            Resampler {
+                rate_hz: _,
+                up: _,
+                down: _,
+                half_taps: _,
+                inv_table_step: _,
+                bank: _,
+                table: _,
+            },
+        ring: _,
+        pos: _,
+        received: _,
+        emitted: _,
+        next_index: _,
+        next_phase: _,
+    } = r;
 }

@@ -347,3 +347,44 @@ fn garbage_never_panics() {
         }
     }
 }
+
+#[test]
+fn stream_built_in_place_behaves_as_idle() {
+    // `idle_in` over memory full of garbage, then the same use as `idle()`: the same
+    // windows, bit for bit, for every signal and a down- and an up-sampling rate.
+    for kind in SignalKind::ALL {
+        let cfg = SignalConfig::default_for(kind);
+        for rate in [50, 250] {
+            let raw = pulse(rate, 25.0, 70.0);
+            let mut slot = Box::new(core::mem::MaybeUninit::<Stream<WINDOW_LEN>>::uninit());
+            // SAFETY: writing bytes into a MaybeUninit is always allowed.
+            unsafe {
+                core::ptr::write_bytes(
+                    slot.as_mut_ptr().cast::<u8>(),
+                    0xA5,
+                    core::mem::size_of::<Stream<WINDOW_LEN>>(),
+                )
+            };
+            let a = Stream::<WINDOW_LEN>::idle_in(&mut slot);
+            let mut b = Box::new(Stream::<WINDOW_LEN>::idle());
+            assert_eq!(a.received(), b.received());
+            assert!(a.window().is_none() && b.window().is_none());
+            a.configure(rate, &cfg, 11).unwrap();
+            b.configure(rate, &cfg, 11).unwrap();
+            let mut windows = 0;
+            for &x in &raw {
+                let (ra, rb) = (a.push(x), b.push(x));
+                assert_eq!(ra.is_ok(), rb.is_ok(), "{kind:?} {rate}");
+                if let (Ok(Some(_)), Ok(Some(_))) = (&ra, &rb) {
+                    let (wa, wb) = (a.window().unwrap(), b.window().unwrap());
+                    assert!(
+                        wa.iter().zip(wb).all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "{kind:?} {rate}: window {windows} differs"
+                    );
+                    windows += 1;
+                }
+            }
+            assert!(windows >= 2, "{kind:?} {rate}: {windows} windows");
+        }
+    }
+}

@@ -74,11 +74,11 @@ const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, the values measured on models/device.ctm (format v3, int16 CNN
 /// activations) plus a margin where the budget is not met yet: nRF52840 image
-/// 259,908 B and RAM 47,120 B static + 5,076 B stack = 52,196 B (both budgets met and
-/// held), 39.05 M instructions.
+/// 252,780 B and RAM 47,120 B static + 5,288 B stack = 52,408 B (both budgets met and
+/// held), 25.25 M instructions (preprocess 3.11, CNN 9.96, flow 11.72, summaries 0.46).
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
-const INSTRUCTIONS_HELD: u64 = 40_000_000;
+const INSTRUCTIONS_HELD: u64 = 26_000_000;
 
 #[test]
 fn qemu_infer_budget_report() {

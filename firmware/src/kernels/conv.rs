@@ -2,7 +2,7 @@
 //! channels): `out[o] = relu(requant(bias[o] + Σ w[o][k][i] · patch[k][i]))`, the
 //! patch being `kernel` consecutive channel-last input rows. Portable form on the int8
 //! weights; DSP form on int16 weights prepared per layer ([`prepare_w16`]) and a patch
-//! reordered once per position ([`widen_patch`]), 4 output channels per `SMLAD` loop. Both compute the
+//! copied once per position ([`widen_patch`]), 4 output channels per `SMLAD` loop. Both compute the
 //! same int32 accumulators and the same requantisation.
 
 use super::dense::dot_i8_i16;
@@ -53,46 +53,59 @@ pub fn dsp_shape(c: &Conv<'_>) -> Prepared {
 }
 
 /// Widens `c`'s weights into `w16` in the [`dsp::dot4_i16`] layout (values of a
-/// block in [`dsp::BLOCK_ORDER`]); `None` if `w16` is too small or the patch does not
-/// fit a [`dsp::PatchBuf`] (the caller then runs the portable kernel).
+/// block in natural order, zero-padded); `None` if `w16` is too small or the patch
+/// does not fit a [`dsp::PatchBuf`] (the caller then runs the portable kernel).
 pub fn prepare_w16(c: &Conv<'_>, w16: &mut [i16]) -> Option<Prepared> {
     let sh = dsp_shape(c);
     if 8 * sh.blocks > dsp::PATCH_BUF_BYTES {
         return None;
     }
     let dst = w16.get_mut(..sh.len())?;
+    dst.fill(0);
     let p = usize::from(c.kernel) * usize::from(c.c_in);
-    let co = usize::from(c.c_out);
     let w = c.weight.as_i8();
-    let mut it = dst.iter_mut();
-    for g in 0..sh.groups {
-        for b in 0..sh.blocks {
-            for ch in 0..4 {
-                let o = 4 * g + ch;
-                for &j in &dsp::BLOCK_ORDER {
-                    let i = 4 * b + j;
-                    let v = if o < co && i < p {
-                        i16::from(w.get(o * p + i).copied().unwrap_or(0))
-                    } else {
-                        0
-                    };
-                    if let Some(d) = it.next() {
-                        *d = v;
-                    }
-                }
+    let gl = 16 * sh.blocks;
+    // Row `o` goes to group o / 4, channel slot o % 4 of every block.
+    for (o, row) in w
+        .chunks_exact(p.max(1))
+        .take(usize::from(c.c_out))
+        .enumerate()
+    {
+        let Some(gd) = dst.get_mut((o / 4) * gl..(o / 4 + 1) * gl) else {
+            break;
+        };
+        let mut src = row.chunks_exact(4);
+        let mut blk = gd.chunks_exact_mut(16);
+        for (s4, d16) in (&mut src).zip(&mut blk) {
+            if let (Some([d0, d1, d2, d3]), [a, b, c, e]) =
+                (d16.get_mut(4 * (o & 3)..4 * (o & 3) + 4), s4)
+            {
+                *d0 = i16::from(*a);
+                *d1 = i16::from(*b);
+                *d2 = i16::from(*c);
+                *d3 = i16::from(*e);
+            }
+        }
+        if let Some(d16) = blk.next() {
+            let at = 4 * (o & 3);
+            for (d, &v) in d16.iter_mut().skip(at).zip(src.remainder()) {
+                *d = i16::from(v);
             }
         }
     }
     Some(sh)
 }
 
-/// Per-channel bias and split requantisation of one layer, decoded once per layer.
+/// Words of one group's coefficients in a [`Coeffs`]: the 4 biases, then
+/// `(mult, rc, s)` of each channel.
+pub const GROUP_WORDS: usize = 16;
+
+/// Per-channel bias and split requantisation of one layer, decoded once per layer,
+/// packed per group of 4 channels ([`GROUP_WORDS`] words each; the layout the
+/// [`dsp::conv_groups`] loop reads).
 #[derive(Debug, Clone)]
 pub struct Coeffs {
-    bias: [i32; MAX_CHANNELS + 4],
-    mult: [i32; MAX_CHANNELS + 4],
-    rc: [i32; MAX_CHANNELS + 4],
-    s: [u8; MAX_CHANNELS + 4],
+    pk: [i32; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],
 }
 
 impl Coeffs {
@@ -100,91 +113,81 @@ impl Coeffs {
     /// loader enforces).
     pub fn new(c: &Conv<'_>) -> Self {
         let mut k = Self {
-            bias: [0; MAX_CHANNELS + 4],
-            mult: [0; MAX_CHANNELS + 4],
-            rc: [0; MAX_CHANNELS + 4],
-            s: [1; MAX_CHANNELS + 4],
+            pk: [0; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],
         };
         let co = usize::from(c.c_out).min(MAX_CHANNELS);
-        for o in 0..co {
-            let sh = u32::from(c.requant.shift.at(o, 62).clamp(FAST_MIN_SHIFT, 62)) - 32;
-            k.bias[o] = c.bias.at(o, 0);
-            k.mult[o] = c.requant.mult.at(o, 0);
-            k.s[o] = sh as u8;
-            k.rc[o] = 1 << (sh - 1);
+        for (g, q) in k.pk.chunks_exact_mut(GROUP_WORDS).enumerate() {
+            for ch in 0..4 {
+                let o = 4 * g + ch;
+                let (b, m, sh) = if o < co {
+                    let sh = u32::from(c.requant.shift.at(o, 62).clamp(FAST_MIN_SHIFT, 62)) - 32;
+                    (c.bias.at(o, 0), c.requant.mult.at(o, 0), sh)
+                } else {
+                    (0, 0, 1)
+                };
+                if let Some([qb]) = q.get_mut(ch..ch + 1) {
+                    *qb = b;
+                }
+                let at = 4 + 3 * ch;
+                if let Some([qm, qr, qs]) = q.get_mut(at..at + 3) {
+                    *qm = m;
+                    *qr = 1 << (sh - 1);
+                    *qs = sh as i32;
+                }
+            }
         }
         k
     }
 }
 
-/// Widens (int8) or copies (int16) a patch into the end of `pb` in the DSP layout (zero-padded to
-/// `4·blocks`); returns the widened patch.
+/// Copies a patch into the end of `pb` (zero-padded to `4·blocks`, natural order,
+/// the [`dsp::dot4_i16`] layout); returns the staged patch.
 #[inline]
-pub fn widen_patch<'p, T: Copy + Into<i16>>(
-    patch: &[T],
-    blocks: usize,
-    pb: &'p mut PatchBuf,
-) -> &'p [i16] {
+pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'p [i16] {
     let n = (4 * blocks).min(pb.0.len());
     let start = pb.0.len() - n;
     let dst = pb.0.get_mut(start..).unwrap_or(&mut []);
-    let mut src = patch.chunks_exact(4);
-    let mut dw = dst.chunks_exact_mut(4);
-    // (src first: zip pulls from its first iterator first, so dw is not advanced
-    // past the last full block)
-    for (c, d) in (&mut src).zip(&mut dw) {
-        if let ([d0, d1, d2, d3], [c0, c1, c2, c3]) = (d, c) {
-            *d0 = (*c0).into();
-            *d1 = (*c2).into();
-            *d2 = (*c1).into();
-            *d3 = (*c3).into();
-        }
+    let m = patch.len().min(n);
+    if let (Some(d), Some(s)) = (dst.get_mut(..m), patch.get(..m)) {
+        dsp::copy_i16(s, d);
     }
-    let tail = src.remainder();
-    if !tail.is_empty()
-        && let Some(d) = dw.next()
-    {
-        let mut v = [0i16; 4];
-        for (slot, &j) in v.iter_mut().zip(&dsp::BLOCK_ORDER) {
-            *slot = tail.get(j).map(|&c| c.into()).unwrap_or(0);
-        }
-        d.copy_from_slice(&v);
-    }
-    let used = patch.len().div_ceil(4) * 4;
-    if let Some(z) = dst.get_mut(used..) {
+    if let Some(z) = dst.get_mut(m..) {
         z.fill(0);
     }
     dst
 }
 
 /// DSP form of [`conv_at`] on a patch already widened by [`widen_patch`]: `w16` from
-/// [`prepare_w16`] for this layer.
+/// [`prepare_w16`] for this layer. On the M4 the groups whose 4 outputs all exist run
+/// in one [`dsp::conv_groups`] call; the rest (and everything elsewhere) in Rust.
 #[inline]
 pub fn conv_at_dsp(sh: Prepared, k: &Coeffs, w16: &[i16], patch16: &[i16], out: &mut [i16]) {
     let gl = 16 * sh.blocks;
+    let full = (out.len() / 4).min(sh.groups);
+    let done = if dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, full) {
+        full
+    } else {
+        0
+    };
     for (g, (wg, y)) in w16
         .chunks_exact(gl.max(1))
         .zip(out.chunks_mut(4))
         .take(sh.groups)
         .enumerate()
+        .skip(done)
     {
-        let o = 4 * g;
-        let (Some(b), Some(m), Some(rc), Some(s)) = (
-            k.bias.get(o..o + 4),
-            k.mult.get(o..o + 4),
-            k.rc.get(o..o + 4),
-            k.s.get(o..o + 4),
-        ) else {
+        let Some(q) = k.pk.get(GROUP_WORDS * g..GROUP_WORDS * (g + 1)) else {
             return;
         };
         let mut acc = [0i32; 4];
-        acc.copy_from_slice(b);
+        if let Some(b) = q.get(..4) {
+            acc.copy_from_slice(b);
+        }
         dsp::dot4_i16(wg, patch16, sh.blocks, &mut acc);
         for (ch, v) in y.iter_mut().enumerate() {
-            if let (Some(&a), Some(&m), Some(&rc), Some(&s)) =
-                (acc.get(ch), m.get(ch), rc.get(ch), s.get(ch))
-            {
-                *v = requant_split(a, m, rc, u32::from(s)).clamp(0, 32767) as i16;
+            let at = 4 + 3 * ch;
+            if let (Some(&a), Some(&[m, rc, s])) = (acc.get(ch), q.get(at..at + 3)) {
+                *v = requant_split(a, m, rc, s as u32).clamp(0, 32767) as i16;
             }
         }
     }

@@ -32,15 +32,65 @@ impl Default for PatchBuf {
     }
 }
 
-/// Order of the 4 values of a block in the widened layout: `SXTB16` of an int8 word
-/// `[a0 a1 a2 a3]` gives `(a0, a2)`, `SXTB16 ROR #8` gives `(a1, a3)`.
-pub const BLOCK_ORDER: [usize; 4] = [0, 2, 1, 3];
+/// Copies `min(src.len(), dst.len())` int16 values; on the M4, when both are 4-byte
+/// aligned, 16 values per `LDM`/`STM` pair.
+#[inline]
+pub fn copy_i16(src: &[i16], dst: &mut [i16]) {
+    let n = src.len().min(dst.len());
+    #[allow(unused_mut)]
+    let mut done = 0usize;
+    #[cfg(cardiotwin_dsp)]
+    {
+        let aligned =
+            (src.as_ptr() as usize).is_multiple_of(4) && (dst.as_ptr() as usize).is_multiple_of(4);
+        let chunks = n / 16;
+        if aligned && chunks > 0 {
+            // SAFETY: reads and writes 16·chunks ≤ n values of the two slices, both
+            // word-aligned.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldm {s}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
+                    "stm {d}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
+                    "subs {c}, {c}, #1",
+                    "bne 2b",
+                    s = inout(reg) src.as_ptr() => _,
+                    d = inout(reg) dst.as_mut_ptr() => _,
+                    c = inout(reg) chunks => _,
+                    out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+                    out("r8") _, out("r9") _, out("r10") _, out("r11") _,
+                    options(nostack),
+                );
+            }
+            done = 16 * chunks;
+            if n - done >= 8 {
+                // SAFETY: 8 more values of each slice, still word-aligned.
+                unsafe {
+                    core::arch::asm!(
+                        "ldm {s}, {{r2, r3, r4, r5}}",
+                        "stm {d}, {{r2, r3, r4, r5}}",
+                        s = in(reg) src.as_ptr().add(done),
+                        d = in(reg) dst.as_mut_ptr().add(done),
+                        out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+                        options(nostack),
+                    );
+                }
+                done += 8;
+            }
+        }
+    }
+    if let (Some(d), Some(s)) = (dst.get_mut(done..n), src.get(done..n)) {
+        for (d, &s) in d.iter_mut().zip(s) {
+            *d = s;
+        }
+    }
+}
 
 /// Dot products of 4 output channels with one widened int16 patch of `blocks`
 /// blocks of 4, added into `acc`.
 ///
 /// Layout: block `b` of the group is `w[16b + 4ch + j]` for channel `ch`, `x[4b + j]`
-/// the patch (both in [`BLOCK_ORDER`]). On the M4 the patch must be the last
+/// the patch (both in natural order). On the M4 the patch must be the last
 /// `4·blocks` values of a [`PatchBuf`] (checked; otherwise the plain loop runs: same
 /// result); the loop does 2 blocks (32 MACs) in 24 instructions: one `LDRD` of the
 /// patch, `LDM`s of 4 weight words, 8 `SMLAD`s per block.
@@ -134,6 +184,135 @@ unsafe fn dot4_asm(pw: *const i16, px: *const i16, blocks: usize, acc: &mut [i32
     }
     let _ = (pw, px);
     *acc = [a0, a1, a2, a3];
+}
+
+/// Whole output groups of one convolution position: for each of the first `groups`
+/// groups, the [`dot4_i16`] sums of its 4 channels plus their biases, requantised
+/// (`coef`: [`crate::kernels::conv::GROUP_WORDS`] words per group: 4 biases, then
+/// `(mult, rc, s)` per channel, `s` in 1..=30) and clamped to `0..=32767` into
+/// `out[4g..4g + 4]`. On the M4 one `asm!` block does it all and returns `true`;
+/// elsewhere, or if a length or alignment disagrees, nothing is written and it
+/// returns `false` (the caller computes the groups itself).
+#[inline]
+pub fn conv_groups(
+    w: &[i16],
+    x: &[i16],
+    blocks: usize,
+    coef: &[i32],
+    out: &mut [i16],
+    groups: usize,
+) -> bool {
+    #[cfg(cardiotwin_dsp)]
+    {
+        let end = x.as_ptr() as usize + 8 * blocks;
+        let ok = groups > 0
+            && blocks > 0
+            && w.len() >= 16 * blocks * groups
+            && x.len() == 4 * blocks
+            && coef.len() >= 16 * groups
+            && out.len() >= 4 * groups
+            && (w.as_ptr() as usize).is_multiple_of(4)
+            && end.is_multiple_of(PATCH_BUF_BYTES)
+            && 8 * blocks <= PATCH_BUF_BYTES;
+        if ok {
+            let p = GroupParams {
+                w: w.as_ptr(),
+                x: x.as_ptr(),
+                coef: coef.as_ptr(),
+                out: out.as_mut_ptr(),
+                groups,
+                odd: blocks & 1,
+            };
+            // SAFETY: lengths and alignment checked above; see `conv_groups_asm`.
+            unsafe { conv_groups_asm(&p) };
+            return true;
+        }
+    }
+    let _ = (w, x, blocks, coef, out, groups);
+    false
+}
+
+/// What [`conv_groups_asm`] copies onto its stack frame (word offsets fixed).
+#[cfg(cardiotwin_dsp)]
+#[repr(C)]
+struct GroupParams {
+    w: *const i16,    // 0: the current group's weights
+    x: *const i16,    // 4: the patch (ends at a PATCH_BUF_BYTES boundary)
+    coef: *const i32, // 8: the current group's coefficients
+    out: *mut i16,    // 12: the current group's outputs
+    groups: usize,    // 16: groups left (≥ 1)
+    odd: usize,       // 20: blocks mod 2
+}
+
+/// # Safety
+/// `p` as [`conv_groups`] builds it: `groups ≥ 1` groups of `16·blocks` weights,
+/// 16 coefficient words and 4 outputs each, the patch of `blocks ≥ 1` blocks ending
+/// at a [`PATCH_BUF_BYTES`] boundary, weights word-aligned.
+#[cfg(cardiotwin_dsp)]
+unsafe fn conv_groups_asm(p: &GroupParams) {
+    // SAFETY: see the function's contract; the asm keeps a 24-byte frame below sp
+    // and restores sp before it ends.
+    unsafe {
+        core::arch::asm!(
+            "ldm r0, {{r1, r2, r3, r4, r5, r8}}",
+            "push {{r1, r2, r3, r4, r5, r8}}",
+            "1:",
+            "ldr r8, [sp, #8]",
+            "ldm r8!, {{r0, r1, r10, r11}}",
+            "str r8, [sp, #8]",
+            "ldr r12, [sp, #4]",
+            "ldr lr, [sp, #0]",
+            "ldr r2, [sp, #20]",
+            "cbz r2, 3f",
+            dot4_block!(),
+            "tst r12, #0x3fc",
+            "beq 4f",
+            "3:",
+            dot4_block!(),
+            dot4_block!(),
+            "tst r12, #0x3fc",
+            "bne 3b",
+            "4:",
+            "str lr, [sp, #0]",
+            "ldr r8, [sp, #8]",
+            "ldr lr, [sp, #12]",
+            "ldm r8!, {{r2, r3, r4}}",
+            "smull r5, r12, r0, r2",
+            "add r12, r12, r3",
+            "asr r12, r12, r4",
+            "usat r12, #15, r12",
+            "strh r12, [lr], #2",
+            "ldm r8!, {{r2, r3, r4}}",
+            "smull r5, r12, r1, r2",
+            "add r12, r12, r3",
+            "asr r12, r12, r4",
+            "usat r12, #15, r12",
+            "strh r12, [lr], #2",
+            "ldm r8!, {{r2, r3, r4}}",
+            "smull r5, r12, r10, r2",
+            "add r12, r12, r3",
+            "asr r12, r12, r4",
+            "usat r12, #15, r12",
+            "strh r12, [lr], #2",
+            "ldm r8!, {{r2, r3, r4}}",
+            "smull r5, r12, r11, r2",
+            "add r12, r12, r3",
+            "asr r12, r12, r4",
+            "usat r12, #15, r12",
+            "strh r12, [lr], #2",
+            "str r8, [sp, #8]",
+            "str lr, [sp, #12]",
+            "ldr r2, [sp, #16]",
+            "subs r2, r2, #1",
+            "str r2, [sp, #16]",
+            "bne 1b",
+            "add sp, sp, #24",
+            inout("r0") p as *const GroupParams => _,
+            out("r1") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+            out("r8") _, out("r9") _, out("r10") _, out("r11") _, out("r12") _,
+            out("lr") _,
+        );
+    }
 }
 
 /// Two MADE rows of the same prefix length `n` ([`dot_made`] layout) against the

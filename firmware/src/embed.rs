@@ -6,7 +6,10 @@
 
 use crate::format::{Cnn, Conv};
 use crate::kernels::Path;
-use crate::kernels::conv::{Coeffs, Prepared, conv_at, conv_at_dsp, prepare_w16, widen_patch};
+use crate::kernels::conv::{
+    Coeffs, Prepared, conv_at, conv_at_dsp, conv_k3c1_pair, dsp_shape, is_k3c1, prepare_w16,
+    widen_patch,
+};
 use crate::kernels::dense::dot_i8_i16;
 use crate::kernels::dsp::PatchBuf;
 use crate::kernels::requant::requant_i16;
@@ -69,18 +72,49 @@ struct Layer<'c, 'a> {
     c: &'c Conv<'a>,
     dsp: Option<(Prepared, usize, Coeffs)>,
     patch: usize,
+    /// The DSP path runs this layer on [`conv_k3c1_pair`] (`dsp` then holds its
+    /// records and no weights).
+    pair: bool,
 }
 
 impl Layer<'_, '_> {
+    /// The [`conv_k3c1_pair`] records, if this layer runs on that kernel.
+    fn pair(&self) -> Option<&Coeffs> {
+        match &self.dsp {
+            Some((_, _, k)) if self.pair => Some(k),
+            _ => None,
+        }
+    }
+
+    /// Rows `r` and `r + 1` of a [`Layer::pair`] layer: `input` holds its rows from
+    /// `p0` (row `r`'s first sample) with stride `st`; outputs into `ya`, `yb`.
+    /// Returns `false` if an input is missing.
+    fn two_rows(
+        &self,
+        k: &Coeffs,
+        input: &[i16],
+        p0: usize,
+        st: usize,
+        ya: &mut [i16],
+        yb: &mut [i16],
+    ) -> bool {
+        let x3 = |at: usize| -> Option<[i16; 3]> { input.get(at..at + 3)?.try_into().ok() };
+        let (Some(xa), Some(xb)) = (x3(p0), x3(p0 + st)) else {
+            return false;
+        };
+        conv_k3c1_pair(k, usize::from(self.c.c_out), xa, xb, ya, yb);
+        true
+    }
+
     /// Stages the patch (widened into `pb` on the DSP path, copied into `tmp`
     /// otherwise), so the output may then overwrite the input.
     #[inline]
     fn load(&self, patch: &[i16], pb: &mut PatchBuf, tmp: &mut [i16]) {
         match &self.dsp {
-            Some((sh, _, _)) => {
+            Some((sh, _, _)) if !self.pair => {
                 widen_patch(patch, sh.blocks, pb);
             }
-            None => {
+            _ => {
                 if let Some(t) = tmp.get_mut(..patch.len()) {
                     t.copy_from_slice(patch);
                 }
@@ -92,12 +126,12 @@ impl Layer<'_, '_> {
     #[inline]
     fn compute(&self, w16: &[i16], pb: &PatchBuf, tmp: &[i16], out: &mut [i16]) {
         match &self.dsp {
-            Some((sh, at, k)) => {
+            Some((sh, at, k)) if !self.pair => {
                 let n = 4 * sh.blocks;
                 let x = pb.0.get(pb.0.len().saturating_sub(n)..).unwrap_or(&[]);
                 conv_at_dsp(*sh, k, w16.get(*at..).unwrap_or(&[]), x, out)
             }
-            None => conv_at(self.c, tmp.get(..self.patch).unwrap_or(&[]), out),
+            _ => conv_at(self.c, tmp.get(..self.patch).unwrap_or(&[]), out),
         }
     }
 }
@@ -107,8 +141,10 @@ impl Layer<'_, '_> {
 /// Layers are built one at a time (each holds ~0.9 KB of coefficients), not as an
 /// array that is mapped and moved.
 fn layer<'c, 'a>(c: &'c Conv<'a>, path: Path, w16: &mut [i16], at: &mut usize) -> Layer<'c, 'a> {
+    let pair = path == Path::Dsp && is_k3c1(c);
     let dsp = match path {
         Path::Portable => None,
+        Path::Dsp if pair => Some((dsp_shape(c), *at, Coeffs::new_k3c1(c))),
         Path::Dsp => w16
             .get_mut(*at..)
             .and_then(|w| prepare_w16(c, w))
@@ -122,6 +158,7 @@ fn layer<'c, 'a>(c: &'c Conv<'a>, path: Path, w16: &mut [i16], at: &mut usize) -
         c,
         dsp,
         patch: usize::from(c.kernel) * usize::from(c.c_in),
+        pair,
     }
 }
 
@@ -145,8 +182,19 @@ pub fn conv_layer(
     );
     let nl = conv_out_len(len, k, st)?;
     let l = layer(c, path, w16, &mut 0);
+    let mut from = 0;
+    if let Some(kp) = l.pair() {
+        // Two rows at a time (an odd last row below).
+        for (t, o) in out.chunks_exact_mut(2 * co).take(nl / 2).enumerate() {
+            let (ya, yb) = o.split_at_mut(co);
+            if !l.two_rows(kp, input, 2 * t * st * ci, st * ci, ya, yb) {
+                return None;
+            }
+        }
+        from = nl & !1;
+    }
     let mut tmp = [0i16; MAX_PATCH];
-    for (t, o) in out.chunks_exact_mut(co).take(nl).enumerate() {
+    for (t, o) in out.chunks_exact_mut(co).take(nl).enumerate().skip(from) {
         let patch = input.get(t * st * ci..(t * st + k) * ci)?;
         l.load(patch, pb, &mut tmp);
         l.compute(w16, pb, &tmp, o);
@@ -170,7 +218,26 @@ fn conv_in_arena(
     );
     let nl = conv_out_len(len, k, st).ok_or(INTERNAL)?;
     let base = ACT_ARENA.checked_sub(len * ci).ok_or(INTERNAL)?;
-    for t in 0..nl {
+    let mut from = 0;
+    if let Some(kp) = l.pair().filter(|_| st * ci + 3 <= 2 * MAX_KERNEL + 2) {
+        // Two rows at a time: both inputs are read before the outputs are written,
+        // which stay behind the reads (the loader's rule).
+        for t in (0..nl / 2).map(|t| 2 * t) {
+            let mut xs = [0i16; 2 * MAX_KERNEL + 2];
+            let p0 = base + t * st * ci;
+            let n = (st * ci + 3).min(xs.len());
+            xs.get_mut(..n)
+                .ok_or(INTERNAL)?
+                .copy_from_slice(s.arena.0.get(p0..p0 + n).ok_or(INTERNAL)?);
+            let o = s.arena.0.get_mut(t * co..(t + 2) * co).ok_or(INTERNAL)?;
+            let (ya, yb) = o.split_at_mut(co);
+            if !l.two_rows(kp, &xs, 0, st * ci, ya, yb) {
+                return Err(INTERNAL);
+            }
+        }
+        from = nl & !1;
+    }
+    for t in from..nl {
         let p0 = base + t * st * ci;
         let patch = s.arena.0.get(p0..p0 + k * ci).ok_or(INTERNAL)?;
         l.load(patch, &mut s.patch, &mut s.tmp);
@@ -338,7 +405,19 @@ fn fused_stage(
             s.rows.copy_within(s1 * c0..rl, 0);
             keep
         };
-        for j in fresh_from..k1 {
+        let mut j = fresh_from;
+        if let Some(kp) = la.pair() {
+            while j + 1 < k1 {
+                let p0 = base + (t * s1 + j) * s0 * ch;
+                let o = s.rows.get_mut(j * c0..(j + 2) * c0).ok_or(INTERNAL)?;
+                let (ya, yb) = o.split_at_mut(c0);
+                if !la.two_rows(kp, &s.arena.0, p0, s0 * ch, ya, yb) {
+                    return Err(INTERNAL);
+                }
+                j += 2;
+            }
+        }
+        for j in j..k1 {
             let r = t * s1 + j;
             let p0 = base + r * s0 * ch;
             let patch = s.arena.0.get(p0..p0 + k0 * ch).ok_or(INTERNAL)?;

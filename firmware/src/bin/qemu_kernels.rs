@@ -152,7 +152,9 @@ fn main() -> ! {
     // Device-sized layers: MACs per instruction.
     let (m2, p2, d2, e2) = layer(&mut bf, &mut rng, 40, 40, 2, 511, &counter);
     let (m4, p4, d4, e4) = layer(&mut bf, &mut rng, 40, 20, 1, 42, &counter);
-    ok &= e2 && e4;
+    // The first convolution's shape (c_in = 1: the two-row kernel, an odd row count).
+    let (_, _, _, e1) = layer(&mut bf, &mut rng, 1, 40, 2, 511, &counter);
+    ok &= e2 && e4 && e1;
     // One-pass vs naive sampling on the embedded model.
     let (mut one, mut naive, mut same) = (0u64, 0u64, false);
     if let Ok(model) = load(MODEL) {

@@ -140,6 +140,121 @@ impl Coeffs {
     }
 }
 
+/// Whether `c` runs on the two-row `c_in = 1`, kernel-3 kernel ([`conv_k3c1_pair`])
+/// on the DSP path (the first convolution of every device CNN).
+pub fn is_k3c1(c: &Conv<'_>) -> bool {
+    c.c_in == 1 && c.kernel == 3 && usize::from(c.c_out) <= MAX_CHANNELS
+}
+
+impl Coeffs {
+    /// Records of an [`is_k3c1`] layer for [`conv_k3c1_pair`]: per channel
+    /// `[w0 | w1 << 16, w2 << 16 | (s − 1), bias, mult]` (`s = shift − 32`, shifts
+    /// clamped to 33..=62 as in [`Coeffs::new`]).
+    pub fn new_k3c1(c: &Conv<'_>) -> Self {
+        let mut k = Self {
+            pk: [0; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],
+        };
+        let co = usize::from(c.c_out).min(MAX_CHANNELS);
+        let w = c.weight.as_i8();
+        for (o, (q, r)) in
+            k.pk.chunks_exact_mut(4)
+                .zip(w.chunks_exact(3))
+                .take(co)
+                .enumerate()
+        {
+            if let ([q0, q1, q2, q3], [w0, w1, w2]) = (q, r) {
+                let sh = u32::from(c.requant.shift.at(o, 62).clamp(FAST_MIN_SHIFT, 62)) - 32;
+                let h = |v: i8| u32::from(i16::from(v) as u16);
+                *q0 = (h(*w0) | (h(*w1) << 16)) as i32;
+                *q1 = ((h(*w2) << 16) | (sh - 1)) as i32;
+                *q2 = c.bias.at(o, 0);
+                *q3 = c.requant.mult.at(o, 0);
+            }
+        }
+        k
+    }
+}
+
+/// Two rows of an [`is_k3c1`] layer (records from [`Coeffs::new_k3c1`]): inputs `xa`
+/// and `xb` (the 3 samples of each row), the `co` outputs into `ya` and `yb`. Same
+/// values as [`conv_at`]: `((hi(acc·mult) >> (s − 1)) + 1) >> 1` is
+/// `(hi + 2^(s−1)) >> s` exactly. On the M4 one `asm!` loop does 2 rows of a channel
+/// in 17 instructions (`SMLAD`, `SMLATB`/`SMLATT`, `SMMUL`, `USAT … ASR #1`).
+pub fn conv_k3c1_pair(
+    k: &Coeffs,
+    co: usize,
+    xa: [i16; 3],
+    xb: [i16; 3],
+    ya: &mut [i16],
+    yb: &mut [i16],
+) {
+    let co = co.min(MAX_CHANNELS).min(ya.len()).min(yb.len());
+    if co == 0 {
+        return;
+    }
+    #[cfg(cardiotwin_dsp)]
+    {
+        let h = |v: i16| u32::from(v as u16);
+        let (xa01, xb01) = (h(xa[0]) | (h(xa[1]) << 16), h(xb[0]) | (h(xb[1]) << 16));
+        let x2 = h(xa[2]) | (h(xb[2]) << 16);
+        let off = (yb.as_mut_ptr() as usize).wrapping_sub(ya.as_mut_ptr() as usize);
+        // SAFETY: co ≤ MAX_CHANNELS records (4 words each) are read from k.pk, and co
+        // values written to each of ya and yb (co ≤ their lengths).
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldm r12!, {{r2, r3, r4, r5}}",
+                "smlad r8, r2, r1, r4",
+                "smlad r4, r2, r0, r4",
+                "smlatb r4, r3, r9, r4",
+                "smlatt r8, r3, r9, r8",
+                "smmul r4, r4, r5",
+                "smmul r8, r8, r5",
+                "asr r4, r4, r3",
+                "asr r8, r8, r3",
+                "add r4, r4, #1",
+                "add r8, r8, #1",
+                "usat r4, #15, r4, asr #1",
+                "usat r8, #15, r8, asr #1",
+                "strh r8, [r10, r11]",
+                "strh r4, [r10], #2",
+                "subs lr, lr, #1",
+                "bne 2b",
+                in("r0") xa01,
+                in("r1") xb01,
+                in("r9") x2,
+                inout("r10") ya.as_mut_ptr() => _,
+                in("r11") off,
+                inout("r12") k.pk.as_ptr() => _,
+                inout("lr") co => _,
+                out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r8") _,
+                options(nostack),
+            );
+        }
+    }
+    #[cfg(not(cardiotwin_dsp))]
+    for (o, q) in k.pk.chunks_exact(4).take(co).enumerate() {
+        if let &[r0, r1, b, m] = q {
+            let (w0, w1, w2) = (
+                i32::from(r0 as i16),
+                i32::from((r0 >> 16) as i16),
+                i32::from((r1 >> 16) as i16),
+            );
+            let s1 = (r1 & 0xff) as u32;
+            for (x, y) in [(&xa, &mut *ya), (&xb, &mut *yb)] {
+                let acc = b
+                    .wrapping_add(w0 * i32::from(x[0]))
+                    .wrapping_add(w1 * i32::from(x[1]))
+                    .wrapping_add(w2 * i32::from(x[2]));
+                let hi = ((i64::from(acc) * i64::from(m)) >> 32) as i32;
+                if let Some(v) = y.get_mut(o) {
+                    *v = (((hi >> (s1 & 31)) + 1) >> 1).clamp(0, 32767) as i16;
+                }
+            }
+        }
+    }
+}
+
 /// Copies a patch into the end of `pb` (zero-padded to `4·blocks`, natural order,
 /// the [`dsp::dot4_i16`] layout); returns the staged patch.
 #[inline]

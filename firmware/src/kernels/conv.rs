@@ -61,34 +61,24 @@ pub fn prepare_w16(c: &Conv<'_>, w16: &mut [i16]) -> Option<Prepared> {
         return None;
     }
     let dst = w16.get_mut(..sh.len())?;
-    dst.fill(0);
     let p = usize::from(c.kernel) * usize::from(c.c_in);
+    let co = usize::from(c.c_out);
+    if !(co.is_multiple_of(4) && p.is_multiple_of(4)) {
+        // Padding channels or values: zero first (full layers write every value).
+        dst.fill(0);
+    }
     let w = c.weight.as_i8();
     let gl = 16 * sh.blocks;
     // Row `o` goes to group o / 4, channel slot o % 4 of every block.
-    for (o, row) in w
-        .chunks_exact(p.max(1))
-        .take(usize::from(c.c_out))
-        .enumerate()
-    {
-        let Some(gd) = dst.get_mut((o / 4) * gl..(o / 4 + 1) * gl) else {
+    for (o, row) in w.chunks_exact(p.max(1)).take(co).enumerate() {
+        let at = (o / 4) * gl + 4 * (o & 3);
+        let Some(gd) = dst.get_mut(at..(o / 4 + 1) * gl) else {
             break;
         };
-        let mut src = row.chunks_exact(4);
-        let mut blk = gd.chunks_exact_mut(16);
-        for (s4, d16) in (&mut src).zip(&mut blk) {
-            if let (Some([d0, d1, d2, d3]), [a, b, c, e]) =
-                (d16.get_mut(4 * (o & 3)..4 * (o & 3) + 4), s4)
-            {
-                *d0 = i16::from(*a);
-                *d1 = i16::from(*b);
-                *d2 = i16::from(*c);
-                *d3 = i16::from(*e);
-            }
-        }
-        if let Some(d16) = blk.next() {
-            let at = 4 * (o & 3);
-            for (d, &v) in d16.iter_mut().skip(at).zip(src.remainder()) {
+        let full = p / 4;
+        dsp::widen_blocks(row, gd, full);
+        if let (Some(d), Some(t)) = (gd.get_mut(16 * full..), row.get(4 * full..)) {
+            for (d, &v) in d.iter_mut().zip(t) {
                 *d = i16::from(v);
             }
         }
@@ -266,7 +256,9 @@ pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'
     if let (Some(d), Some(s)) = (dst.get_mut(..m), patch.get(..m)) {
         dsp::copy_i16(s, d);
     }
-    if let Some(z) = dst.get_mut(m..) {
+    if m < n
+        && let Some(z) = dst.get_mut(m..)
+    {
         z.fill(0);
     }
     dst
@@ -280,6 +272,9 @@ pub fn conv_at_dsp(sh: Prepared, k: &Coeffs, w16: &[i16], patch16: &[i16], out: 
     let gl = 16 * sh.blocks;
     let full = (out.len() / 4).min(sh.groups);
     let done = if dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, full) {
+        if full == sh.groups {
+            return;
+        }
         full
     } else {
         0

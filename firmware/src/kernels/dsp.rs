@@ -86,6 +86,49 @@ pub fn copy_i16(src: &[i16], dst: &mut [i16]) {
     }
 }
 
+/// Widens `blocks` blocks of 4 int8 values of `src` to int16, block `b` into
+/// `dst[16b..16b + 4]` (the weight layout of [`dot4_i16`]); on the M4 one `LDR`, two
+/// `SXTB16`, two `PKH` and one `STRD` per block. Nothing is written if a length
+/// disagrees.
+#[inline]
+pub fn widen_blocks(src: &[i8], dst: &mut [i16], blocks: usize) {
+    if blocks == 0 || src.len() < 4 * blocks || dst.len() < 16 * blocks - 12 {
+        return;
+    }
+    #[cfg(cardiotwin_dsp)]
+    if (dst.as_ptr() as usize).is_multiple_of(4) {
+        // SAFETY: reads 4·blocks bytes of src (plain LDR: unaligned-capable) and
+        // writes 4 values at each of dst[16b..], b < blocks (lengths checked above;
+        // dst word-aligned for STRD).
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {w}, [{s}], #4",
+                "sxtb16 {a}, {w}",
+                "sxtb16 {b}, {w}, ror #8",
+                "pkhbt {w}, {a}, {b}, lsl #16",
+                "pkhtb {b}, {b}, {a}, asr #16",
+                "strd {w}, {b}, [{d}], #32",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                s = inout(reg) src.as_ptr() => _,
+                d = inout(reg) dst.as_mut_ptr() => _,
+                n = inout(reg) blocks => _,
+                w = out(reg) _,
+                a = out(reg) _,
+                b = out(reg) _,
+                options(nostack),
+            );
+        }
+        return;
+    }
+    for (d, s4) in dst.chunks_mut(16).zip(src.chunks_exact(4)).take(blocks) {
+        for (d, &v) in d.iter_mut().zip(s4) {
+            *d = i16::from(v);
+        }
+    }
+}
+
 /// Dot products of 4 output channels with one widened int16 patch of `blocks`
 /// blocks of 4, added into `acc`.
 ///
@@ -222,6 +265,7 @@ pub fn conv_groups(
                 out: out.as_mut_ptr(),
                 groups,
                 odd: blocks & 1,
+                rem: (blocks / 2) % 3,
             };
             // SAFETY: lengths and alignment checked above; see `conv_groups_asm`.
             unsafe { conv_groups_asm(&p) };
@@ -242,6 +286,7 @@ struct GroupParams {
     out: *mut i16,    // 12: the current group's outputs
     groups: usize,    // 16: groups left (≥ 1)
     odd: usize,       // 20: blocks mod 2
+    rem: usize,       // 24: (blocks / 2) mod 3
 }
 
 /// # Safety
@@ -250,12 +295,12 @@ struct GroupParams {
 /// at a [`PATCH_BUF_BYTES`] boundary, weights word-aligned.
 #[cfg(cardiotwin_dsp)]
 unsafe fn conv_groups_asm(p: &GroupParams) {
-    // SAFETY: see the function's contract; the asm keeps a 24-byte frame below sp
+    // SAFETY: see the function's contract; the asm keeps a 28-byte frame below sp
     // and restores sp before it ends.
     unsafe {
         core::arch::asm!(
-            "ldm r0, {{r1, r2, r3, r4, r5, r8}}",
-            "push {{r1, r2, r3, r4, r5, r8}}",
+            "ldm r0, {{r1, r2, r3, r4, r5, r8, r9}}",
+            "push {{r1, r2, r3, r4, r5, r8, r9}}",
             "1:",
             "ldr r8, [sp, #8]",
             "ldm r8!, {{r0, r1, r10, r11}}",
@@ -267,11 +312,25 @@ unsafe fn conv_groups_asm(p: &GroupParams) {
             dot4_block!(),
             "tst r12, #0x3fc",
             "beq 4f",
+            // Pairs of blocks, 3 pairs per loop: enter so that the first pass does
+            // (pairs mod 3) pairs (3 if 0).
             "3:",
+            "ldr r2, [sp, #24]",
+            "cbz r2, 5f",
+            "cmp r2, #1",
+            "beq 7f",
+            "b 6f",
+            "5:",
+            dot4_block!(),
+            dot4_block!(),
+            "6:",
+            dot4_block!(),
+            dot4_block!(),
+            "7:",
             dot4_block!(),
             dot4_block!(),
             "tst r12, #0x3fc",
-            "bne 3b",
+            "bne 5b",
             "4:",
             "str lr, [sp, #0]",
             "ldr r8, [sp, #8]",
@@ -302,7 +361,7 @@ unsafe fn conv_groups_asm(p: &GroupParams) {
             "subs r2, r2, #1",
             "str r2, [sp, #16]",
             "bne 1b",
-            "add sp, sp, #24",
+            "add sp, sp, #28",
             inout("r0") p as *const GroupParams => _,
             out("r1") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
             out("r8") _, out("r9") _, out("r10") _, out("r11") _, out("r12") _,

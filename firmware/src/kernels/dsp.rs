@@ -879,7 +879,7 @@ struct BlockParams {
     mult: *const u8,  // 12
     shift: *const u8, // 16
     out: *mut i16,    // 20: lane 0 of the current unit
-    u: usize,         // 24: the current unit
+    u: usize,         // 24: the first unit (unused by the asm)
     count: usize,     // 28: units left
     px0: *const i16,  // 32: the first input group read (tail group first)
     goff: usize,      // 36: byte offset of the last full weight group of a row
@@ -977,14 +977,11 @@ unsafe fn lanes_block_asm(p: &BlockParams) {
             "usat r3, #15, r3",
             "strh r3, [r9, #24]",
             // The next unit's slot: +1 value, or the next group (32 bytes lower).
-            "ldr r2, [sp, #24]",
-            "and r3, r2, #3",
-            "add r2, r2, #1",
-            "str r2, [sp, #24]",
-            "cmp r3, #3",
-            "ite eq",
-            "subeq r9, r9, #38",
-            "addne r9, r9, #2",
+            // (the buffer is 512-aligned: bits 1–2 of the slot are the unit mod 4)
+            "add r9, r9, #2",
+            "tst r9, #6",
+            "it eq",
+            "subeq r9, r9, #40",
             "str r9, [sp, #20]",
             "ldr r2, [sp, #28]",
             "subs r2, r2, #1",

@@ -186,7 +186,7 @@ pub fn conv_layer(
     if let Some(kp) = l.pair() {
         // Two rows at a time (an odd last row below).
         for (t, o) in out.chunks_exact_mut(2 * co).take(nl / 2).enumerate() {
-            let (ya, yb) = o.split_at_mut(co);
+            let (ya, yb) = o.split_at_mut_checked(co)?;
             if !l.two_rows(kp, input, 2 * t * st * ci, st * ci, ya, yb) {
                 return None;
             }
@@ -230,7 +230,7 @@ fn conv_in_arena(
                 .ok_or(INTERNAL)?
                 .copy_from_slice(s.arena.0.get(p0..p0 + n).ok_or(INTERNAL)?);
             let o = s.arena.0.get_mut(t * co..(t + 2) * co).ok_or(INTERNAL)?;
-            let (ya, yb) = o.split_at_mut(co);
+            let (ya, yb) = o.split_at_mut_checked(co).ok_or(INTERNAL)?;
             if !l.two_rows(kp, &xs, 0, st * ci, ya, yb) {
                 return Err(INTERNAL);
             }
@@ -410,7 +410,7 @@ fn fused_stage(
             while j + 1 < k1 {
                 let p0 = base + (t * s1 + j) * s0 * ch;
                 let o = s.rows.get_mut(j * c0..(j + 2) * c0).ok_or(INTERNAL)?;
-                let (ya, yb) = o.split_at_mut(c0);
+                let (ya, yb) = o.split_at_mut_checked(c0).ok_or(INTERNAL)?;
                 if !la.two_rows(kp, &s.arena.0, p0, s0 * ch, ya, yb) {
                     return Err(INTERNAL);
                 }

@@ -53,3 +53,48 @@ fn conv_layer_paths_agree() {
         );
     }
 }
+
+/// The first convolution's class (`c_in = 1`, kernel 3: the two-row kernel on the DSP
+/// path), every loader-legal shift, odd and even row counts.
+#[test]
+fn k3c1_layer_paths_agree() {
+    let mut rng = Rng::new(7);
+    let mut pb = Box::new(PatchBuf::new());
+    for case in 0..200 {
+        let (ci, k) = (1usize, 3usize);
+        let co = 1 + (rng.next_u32() % 64) as usize;
+        let st = 1 + (rng.next_u32() % 3) as usize;
+        let len = k + (rng.next_u32() % 40) as usize;
+        let w: Vec<u8> = (0..co * k * ci).map(|_| rng.next_u32() as u8).collect();
+        let mut b = Vec::new();
+        let mut m = Vec::new();
+        let mut s = Vec::new();
+        for _ in 0..co {
+            b.extend(((rng.next_u32() % 2_000_001) as i32 - 1_000_000).to_le_bytes());
+            m.extend(((1i32 << 30) + (rng.next_u32() >> 2) as i32).to_le_bytes());
+            s.push(33 + (rng.next_u32() % 30) as u8);
+        }
+        let x: Vec<i16> = (0..len * ci)
+            .map(|_| (rng.next_u32() % 65535) as i32 as i16)
+            .collect();
+        let conv = Conv {
+            c_in: ci as u16,
+            c_out: co as u16,
+            kernel: k as u8,
+            stride: st as u8,
+            weight: Le::new(&w),
+            bias: Le::new(&b),
+            requant: Requant {
+                mult: Le::new(&m),
+                shift: Le::new(&s),
+            },
+        };
+        let mut w16 = vec![0i16; 16 * 1024];
+        let mut o1 = vec![0i16; 64 * 64];
+        let mut o2 = vec![0i16; 64 * 64];
+        let a = conv_layer(&conv, &x, len, Path::Portable, &mut w16, &mut pb, &mut o1);
+        let d = conv_layer(&conv, &x, len, Path::Dsp, &mut w16, &mut pb, &mut o2);
+        assert_eq!(a, d);
+        assert_eq!(o1, o2, "case {case}: co {co} s {st} len {len}");
+    }
+}

@@ -74,11 +74,11 @@ const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, the values measured on models/device.ctm (format v3, int16 CNN
 /// activations) plus a margin where the budget is not met yet: nRF52840 image
-/// 252,780 B and RAM 47,120 B static + 5,288 B stack = 52,408 B (both budgets met and
-/// held), 25.25 M instructions (preprocess 3.11, CNN 9.96, flow 11.72, summaries 0.46).
+/// 255,916 B and RAM 47,120 B static + 7,028 B stack = 54,148 B (both budgets met and
+/// held), 21.53 M instructions (preprocess 3.11, CNN 6.62, flow 11.35, summaries 0.46).
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
-const INSTRUCTIONS_HELD: u64 = 26_000_000;
+const INSTRUCTIONS_HELD: u64 = 22_000_000;
 
 #[test]
 fn qemu_infer_budget_report() {
@@ -155,9 +155,9 @@ fn qemu_kernels_portable_and_dsp_agree_and_one_pass_equals_naive() {
     let mpk = j["conv_40x40_s2"]["dsp_macs_per_kilo_instruction"]
         .as_u64()
         .unwrap();
-    // Budget ≥ 1000 (1 MAC per instruction); held at the measured 875 minus margin.
+    // Budget ≥ 1000 (1 MAC per instruction): met (1,182 measured) and held.
     assert!(
-        mpk >= 850,
+        mpk >= 1000,
         "conv 40→40 s2: {mpk} MACs per 1000 DSP instructions"
     );
     assert!(

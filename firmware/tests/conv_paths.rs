@@ -7,6 +7,18 @@ use cardiotwin_firmware::kernels::dsp::PatchBuf;
 use cardiotwin_firmware::le::Le;
 use cardiotwin_firmware::rng::Rng;
 
+/// The layer through the portable and the DSP path: their outputs (the status of
+/// both must agree too).
+fn both_paths(conv: &Conv<'_>, x: &[i16], len: usize, pb: &mut PatchBuf) -> (Vec<i16>, Vec<i16>) {
+    let mut w16 = vec![0i16; 16 * 1024];
+    let mut o1 = vec![0i16; 64 * 64];
+    let mut o2 = vec![0i16; 64 * 64];
+    let a = conv_layer(conv, x, len, Path::Portable, &mut w16, pb, &mut o1);
+    let d = conv_layer(conv, x, len, Path::Dsp, &mut w16, pb, &mut o2);
+    assert_eq!(a, d);
+    (o1, o2)
+}
+
 #[test]
 fn conv_layer_paths_agree() {
     let mut rng = Rng::new(99);
@@ -41,12 +53,7 @@ fn conv_layer_paths_agree() {
                 shift: Le::new(&s),
             },
         };
-        let mut w16 = vec![0i16; 16 * 1024];
-        let mut o1 = vec![0i16; 64 * 64];
-        let mut o2 = vec![0i16; 64 * 64];
-        let a = conv_layer(&conv, &x, len, Path::Portable, &mut w16, &mut pb, &mut o1);
-        let d = conv_layer(&conv, &x, len, Path::Dsp, &mut w16, &mut pb, &mut o2);
-        assert_eq!(a, d);
+        let (o1, o2) = both_paths(&conv, &x, len, &mut pb);
         assert_eq!(
             o1, o2,
             "case {case}: ci {ci} co {co} k {k} s {st} len {len}"
@@ -89,12 +96,7 @@ fn k3c1_layer_paths_agree() {
                 shift: Le::new(&s),
             },
         };
-        let mut w16 = vec![0i16; 16 * 1024];
-        let mut o1 = vec![0i16; 64 * 64];
-        let mut o2 = vec![0i16; 64 * 64];
-        let a = conv_layer(&conv, &x, len, Path::Portable, &mut w16, &mut pb, &mut o1);
-        let d = conv_layer(&conv, &x, len, Path::Dsp, &mut w16, &mut pb, &mut o2);
-        assert_eq!(a, d);
+        let (o1, o2) = both_paths(&conv, &x, len, &mut pb);
         assert_eq!(o1, o2, "case {case}: co {co} s {st} len {len}");
     }
 }

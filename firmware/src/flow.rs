@@ -284,13 +284,20 @@ fn cnt(p: &Plan, l: usize, k: usize) -> usize {
 /// Lanes of draws: `[lane][variable]`.
 pub type LaneVars = [[f32; MAX_DIM]; LANES];
 
-/// `(z·exp(α) + μ, α)` from the μ and log-scale accumulators (one call per lane:
-/// not inlined, for flash).
-#[inline(never)]
+/// `(z·exp(α) + μ, α)` from the μ and log-scale accumulators (inlined into the
+/// lane loop: its constants stay in registers across lanes).
+#[inline(always)]
 fn affine(am: i32, aa: i32, sm: f32, sa: f32, bound: f32, z: f32) -> (f32, f32) {
     let mu = am as f32 * sm;
     let al = alpha(aa as f32 * sa, bound);
-    (z * fastmath::exp(al) + mu, al)
+    // Inside ±87 `exp_small` gives `exp`'s bits without its range checks (NaN and
+    // larger |α| take `exp`).
+    let e = if al.abs() < 87.0 {
+        fastmath::exp_small(al)
+    } else {
+        fastmath::exp(al)
+    };
+    (z * e + mu, al)
 }
 
 /// Inverts transform `m` (noise side `z` → data side `y`) for [`LANES`] draws at

@@ -42,6 +42,13 @@ fn pow2(k: i32) -> f32 {
     f32::from_bits(((k + 127) as u32) << 23)
 }
 
+/// `e^x` for |x| < 87 (no range checks: the same bits as [`exp`] there).
+#[inline(always)]
+pub fn exp_small(x: f32) -> f32 {
+    let (k, r) = reduce(x);
+    (1.0 + (r + em1_tail(r))) * pow2(k)
+}
+
 /// `e^x`.
 #[inline]
 pub fn exp(x: f32) -> f32 {
@@ -83,7 +90,13 @@ pub fn tanh(x: f32) -> f32 {
     let t = if a > 9.1 {
         1.0
     } else {
-        let e = expm1(2.0 * a);
+        // expm1(2a): 2a ≤ 18.2 here, so `exp_small` gives `exp`'s bits.
+        let b = 2.0 * a;
+        let e = if b <= 0.346 {
+            b + em1_tail(b)
+        } else {
+            exp_small(b) - 1.0
+        };
         e / (e + 2.0)
     };
     if x < 0.0 { -t } else { t }

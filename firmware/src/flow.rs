@@ -18,7 +18,7 @@
 use crate::format::{Made, MadeLayer};
 use crate::kernels::dense::{dot_i8, dot_i8_i16};
 use crate::kernels::dsp::{
-    Bias, LANE_UNITS, LANES, LaneBuf, dot_made, dot4_lanes, lane_index, lanes_block,
+    Bias, LANE_UNITS, LANES, LaneBuf, dot_made, dot4_lanes2, lane_index, lanes_block,
 };
 use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
@@ -303,7 +303,7 @@ fn affine(am: i32, aa: i32, sm: f32, sa: f32, bound: f32, z: f32) -> (f32, f32) 
 /// Inverts transform `m` (noise side `z` → data side `y`) for [`LANES`] draws at
 /// once (`z[lane]`, `y[lane]`, the first `dim` variables), computing each hidden unit
 /// once, in degree order: the units of one degree as one block ([`lanes_block`]),
-/// each weight row read once for all lanes, then output `k` ([`dot4_lanes`]).
+/// each weight row read once for all lanes, then output `k` ([`dot4_lanes2`]).
 /// Returns Σ α per lane (zeros if `p` does not fit the lanes).
 #[allow(clippy::too_many_arguments)]
 pub fn invert_lanes(
@@ -351,7 +351,9 @@ pub fn invert_lanes(
                 Some(prev) if l > 0 => prev,
                 _ => &*xq,
             };
-            lanes_block(row, n, count, u0, bias, rq, input, out);
+            if count > 0 {
+                lanes_block(row, n, count, u0, bias, rq, input, out);
+            }
             *dl = end.max(u0);
             *ol += count * n;
         }
@@ -368,8 +370,14 @@ pub fn invert_lanes(
         };
         let mut am = [bm; LANES];
         let mut aa = [ba; LANES];
-        dot4_lanes(ow.get(off_mu..).unwrap_or(&[]), n, hl, &mut am);
-        dot4_lanes(ow.get(off_a..).unwrap_or(&[]), n, hl, &mut aa);
+        dot4_lanes2(
+            ow.get(off_mu..).unwrap_or(&[]),
+            ow.get(off_a..).unwrap_or(&[]),
+            n,
+            hl,
+            &mut am,
+            &mut aa,
+        );
         off_mu += n;
         off_a += n;
         let at = lane_index(LANE_UNITS, k, 0);

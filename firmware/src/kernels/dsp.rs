@@ -594,6 +594,35 @@ pub fn dot4_lanes(w: &[i8], n: usize, x: &LaneBuf, acc: &mut [i32; LANES]) {
     dot4_lanes_plain(w, n, &x.0, acc, LANE_UNITS);
 }
 
+/// [`dot4_lanes`] for two rows over the same `n` units of `x` (a MADE output's μ
+/// and log-scale rows) in one call: `am += wm·x`, `aa += wa·x` (each row skipped if
+/// `n` exceeds it or [`LANE_UNITS`]).
+#[inline(never)]
+pub fn dot4_lanes2(
+    wm: &[i8],
+    wa: &[i8],
+    n: usize,
+    x: &LaneBuf,
+    am: &mut [i32; LANES],
+    aa: &mut [i32; LANES],
+) {
+    if n > LANE_UNITS {
+        return;
+    }
+    for (w, acc) in [(wm, am), (wa, aa)] {
+        if w.len() < n {
+            continue;
+        }
+        #[cfg(cardiotwin_dsp)]
+        // SAFETY: as in `dot4_lanes`: n ≤ LANE_UNITS and n ≤ w.len().
+        unsafe {
+            dot4_lanes_asm(w, n, &x.0, acc)
+        };
+        #[cfg(not(cardiotwin_dsp))]
+        dot4_lanes_plain(w, n, &x.0, acc, LANE_UNITS);
+    }
+}
+
 /// [`dot4_lanes`] in plain Rust (`cap` units per lane).
 pub fn dot4_lanes_plain(w: &[i8], n: usize, x: &[i16], acc: &mut [i32; LANES], cap: usize) {
     let n = n.min(w.len()).min(cap);

@@ -84,12 +84,8 @@ pub fn expm1(x: f32) -> f32 {
 #[inline]
 pub fn tanh(x: f32) -> f32 {
     let a = x.abs();
-    if a.is_nan() {
-        return x;
-    }
-    let t = if a > 9.1 {
-        1.0
-    } else {
+    // One compare for the common case: NaN and |x| > 9.1 both fail `a <= 9.1`.
+    let t = if a <= 9.1 {
         // expm1(2a): 2a ≤ 18.2 here, so `exp_small` gives `exp`'s bits.
         let b = 2.0 * a;
         let e = if b <= 0.346 {
@@ -98,6 +94,10 @@ pub fn tanh(x: f32) -> f32 {
             exp_small(b) - 1.0
         };
         e / (e + 2.0)
+    } else if a.is_nan() {
+        return x;
+    } else {
+        1.0
     };
     if x < 0.0 { -t } else { t }
 }

@@ -160,9 +160,12 @@ pub fn ctx_offset(model: &Model<'_>, t: usize) -> usize {
 fn quant_x(y: f32, inv: f32) -> i16 {
     const ROUNDER: f32 = 12_582_912.0;
     let v = y * inv;
-    if v.abs() < 4_194_304.0 {
+    // Inside ±32767 the rounded value needs no clamp. Outside, rint(v) is at least
+    // 32767 in magnitude, so the clamped value is ±32767 by the sign alone (as the
+    // saturation above 2^22 gives): one compare on the common path.
+    if v.abs() <= 32_767.0 {
         let r = (v + ROUNDER) - ROUNDER;
-        return (r as i32).clamp(-32767, 32767) as i16;
+        return r as i32 as i16;
     }
     if v.is_nan() {
         0
@@ -692,6 +695,13 @@ mod tests {
             -1.5,
             -32767.5,
             32767.5,
+            32767.0,
+            -32767.0,
+            32766.5,
+            -32766.5,
+            f32::from_bits(32767.0f32.to_bits() + 1),
+            f32::from_bits(32767.0f32.to_bits() - 1),
+            -f32::from_bits(32767.0f32.to_bits() + 1),
             32768.0,
             4_194_303.5,
             4_194_304.0,

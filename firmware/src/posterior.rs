@@ -224,6 +224,22 @@ impl Scratch {
         &self.feats
     }
 
+    /// What one CNN run writes: its scratch, the widened-weights region and the
+    /// features from offset `off` on.
+    fn cnn_parts(
+        &mut self,
+        off: usize,
+    ) -> Result<(&mut CnnScratch, &mut [i16], &mut [i16]), InferError> {
+        let dst = self
+            .feats
+            .get_mut(off..)
+            .ok_or(InferError::Internal { what: "features" })?;
+        // SAFETY: both union fields are plain integer arrays, valid for any bits, and
+        // the union was initialised whole (through its larger field).
+        let w16 = unsafe { &mut self.shared.w16.0 };
+        Ok((&mut self.cnn, w16, dst))
+    }
+
     fn flow(&mut self) -> &mut FlowScratch {
         // SAFETY: both union fields are plain integer arrays, valid for any bits, and
         // the union was initialised whole (through its larger field).
@@ -324,29 +340,8 @@ impl<'a> Model<'a> {
                 got: i + 1,
             });
         };
-        if window.len() != self.window_len() {
-            return Err(InferError::WrongWindowLength {
-                signal: i,
-                expected: self.window_len(),
-                got: window.len(),
-            });
-        }
-        if let Some(index) = window.iter().position(|v| !v.is_finite()) {
-            return Err(InferError::NonFinite { signal: i, index });
-        }
-        let off = embed::feature_offset(self, i);
-        let Scratch {
-            cnn: cs,
-            shared,
-            feats,
-            ..
-        } = scratch;
-        let dst = feats
-            .get_mut(off..)
-            .ok_or(InferError::Internal { what: "features" })?;
-        // SAFETY: both union fields are plain integer arrays, valid for any bits, and
-        // the union was initialised whole (through its larger field).
-        let w16 = unsafe { &mut shared.w16.0 };
+        check_window(i, window, self.window_len())?;
+        let (cs, w16, dst) = scratch.cnn_parts(embed::feature_offset(self, i))?;
         let (_, sat) = embed::run_cnn(cnn, input.inv_scale, window, path, cs, w16, dst)?;
         Ok(sat)
     }
@@ -391,32 +386,12 @@ impl<'a> Model<'a> {
             let Some(window) = stream.window() else {
                 return Err(InferError::NoWindow);
             };
-            if window.len() != n0 {
-                return Err(InferError::WrongWindowLength {
-                    signal: i,
-                    expected: n0,
-                    got: window.len(),
-                });
-            }
-            if let Some(index) = window.iter().position(|v| !v.is_finite()) {
-                return Err(InferError::NonFinite { signal: i, index });
-            }
+            check_window(i, window, n0)?;
             let dst = core::slice::from_raw_parts_mut(base.cast::<i16>().add(back), n0);
             embed::quantize_input(window, input.inv_scale, dst)
         };
         scratch.end_stream();
-        let off = embed::feature_offset(self, i);
-        let Scratch {
-            cnn: cs,
-            shared,
-            feats,
-            ..
-        } = scratch;
-        let dst = feats
-            .get_mut(off..)
-            .ok_or(InferError::Internal { what: "features" })?;
-        // SAFETY: see `embed_signal_with`.
-        let w16 = unsafe { &mut shared.w16.0 };
+        let (cs, w16, dst) = scratch.cnn_parts(embed::feature_offset(self, i))?;
         embed::run_cnn_from_arena(cnn, n0, path, cs, w16, dst)?;
         Ok(sat)
     }
@@ -571,6 +546,21 @@ impl<'a> Model<'a> {
             saturated_inputs,
         })
     }
+}
+
+/// Window `i` has the model's length and only finite values.
+fn check_window(i: usize, window: &[f32], len: usize) -> Result<(), InferError> {
+    if window.len() != len {
+        return Err(InferError::WrongWindowLength {
+            signal: i,
+            expected: len,
+            got: window.len(),
+        });
+    }
+    if let Some(index) = window.iter().position(|v| !v.is_finite()) {
+        return Err(InferError::NonFinite { signal: i, index });
+    }
+    Ok(())
 }
 
 fn check_buffers(n: usize, d: usize, samples: usize, log_q: usize) -> Result<(), InferError> {

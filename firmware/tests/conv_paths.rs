@@ -7,6 +7,23 @@ use cardiotwin_firmware::kernels::dsp::PatchBuf;
 use cardiotwin_firmware::le::Le;
 use cardiotwin_firmware::rng::Rng;
 
+/// A layer of shape `[c_in, c_out, kernel, stride]` over the given byte arrays.
+fn layer<'a>(shape: [usize; 4], w: &'a [u8], b: &'a [u8], m: &'a [u8], s: &'a [u8]) -> Conv<'a> {
+    let [ci, co, k, st] = shape;
+    Conv {
+        c_in: ci as u16,
+        c_out: co as u16,
+        kernel: k as u8,
+        stride: st as u8,
+        weight: Le::new(w),
+        bias: Le::new(b),
+        requant: Requant {
+            mult: Le::new(m),
+            shift: Le::new(s),
+        },
+    }
+}
+
 /// The layer through the portable and the DSP path: their outputs (the status of
 /// both must agree too).
 fn both_paths(conv: &Conv<'_>, x: &[i16], len: usize, pb: &mut PatchBuf) -> (Vec<i16>, Vec<i16>) {
@@ -41,18 +58,7 @@ fn conv_layer_paths_agree() {
         let x: Vec<i16> = (0..len * ci)
             .map(|_| (rng.next_u32() % 32768) as i16)
             .collect();
-        let conv = Conv {
-            c_in: ci as u16,
-            c_out: co as u16,
-            kernel: k as u8,
-            stride: st as u8,
-            weight: Le::new(&w),
-            bias: Le::new(&b),
-            requant: Requant {
-                mult: Le::new(&m),
-                shift: Le::new(&s),
-            },
-        };
+        let conv = layer([ci, co, k, st], &w, &b, &m, &s);
         let (o1, o2) = both_paths(&conv, &x, len, &mut pb);
         assert_eq!(
             o1, o2,
@@ -84,18 +90,7 @@ fn k3c1_layer_paths_agree() {
         let x: Vec<i16> = (0..len * ci)
             .map(|_| (rng.next_u32() % 65535) as i32 as i16)
             .collect();
-        let conv = Conv {
-            c_in: ci as u16,
-            c_out: co as u16,
-            kernel: k as u8,
-            stride: st as u8,
-            weight: Le::new(&w),
-            bias: Le::new(&b),
-            requant: Requant {
-                mult: Le::new(&m),
-                shift: Le::new(&s),
-            },
-        };
+        let conv = layer([ci, co, k, st], &w, &b, &m, &s);
         let (o1, o2) = both_paths(&conv, &x, len, &mut pb);
         assert_eq!(o1, o2, "case {case}: co {co} s {st} len {len}");
     }

@@ -74,7 +74,7 @@ const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, the values measured on models/device.ctm (format v3, int16 CNN
 /// activations) plus a margin where the budget is not met yet: nRF52840 image
-/// 258,588 B and RAM 47,120 B static + 7,028 B stack = 54,148 B (both budgets met and
+/// 257,236 B and RAM 47,120 B static + 7,036 B stack = 54,156 B (both budgets met and
 /// held), 20.79 M instructions (preprocess 3.11, CNN 6.62, flow 10.60, summaries 0.46).
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;

@@ -167,7 +167,7 @@ fn reproduce_runs_and_reuses_stages() {
         "--samples",
         "30",
         "--combos",
-        "ppg,ppg+apw",
+        "ppg,ppg+apw+bcg",
         "--out",
         &s,
         "--quiet",
@@ -182,10 +182,10 @@ fn reproduce_runs_and_reuses_stages() {
         .iter()
         .filter_map(|v| v["stage"].as_str())
         .collect();
-    assert_eq!(
-        names,
-        ["dataset", "train", "evaluate", "train-device", "export"]
-    );
+    // `quick` trains every combination in the device size and exports the run's own
+    // ppg+apw+bcg model: no separate device training.
+    assert_eq!(names, ["dataset", "train", "evaluate", "export"]);
+    assert_eq!(read_json(&out.join("run/run.json"))["config"], "device");
     // The exported wearable model loads with the firmware library, and its
     // float-vs-quantised table is in the report.
     let ctm = std::fs::read(out.join("export/device.ctm")).expect("device.ctm");
@@ -193,6 +193,7 @@ fn reproduce_runs_and_reuses_stages() {
     assert_eq!(model.signals().len(), 3);
     let card = read_json(&out.join("export/device.card.json"));
     assert_eq!(card["combo"], "ppg+apw+bcg");
+    assert_eq!(card["run"], out.join("run").display().to_string());
     assert_eq!(
         card["fidelity"]["rows"].as_array().map(|r| r.len()),
         Some(model.dim())
@@ -227,5 +228,61 @@ fn reproduce_runs_and_reuses_stages() {
         .expect("run");
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("stage 'dataset'"));
+    // Without the combination it exports, `quick` refuses before any work, naming it.
+    let bad = Command::new(bin())
+        .args(["reproduce", "--preset", "quick", "--combos", "ppg,apw"])
+        .args(["--out", &dir.join("none").display().to_string(), "--quiet"])
+        .output()
+        .expect("run");
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("must include ppg+apw+bcg"), "{err}");
+    assert!(!dir.join("none").join("dataset").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `paper`'s models are too large for the wearable: a `device`-config model is trained
+/// beside them (stage `train-device`) and that one is exported.
+#[test]
+fn reproduce_paper_exports_a_separately_trained_device_model() {
+    let dir = tmp("reproduce-paper");
+    let out = dir.join("r");
+    let s = out.display().to_string();
+    let text = run(&[
+        "reproduce",
+        "--preset",
+        "paper",
+        "--sim",
+        "toy",
+        "--n",
+        "200",
+        "--epochs",
+        "1",
+        "--seeds",
+        "1",
+        "--samples",
+        "30",
+        "--combos",
+        "ppg+apw+bcg",
+        "--out",
+        &s,
+        "--quiet",
+    ]);
+    assert!(text.contains("report:"), "{text}");
+    let stages = read_json(&out.join("stages.json"));
+    let names: Vec<&str> = stages["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .filter_map(|v| v["stage"].as_str())
+        .collect();
+    assert_eq!(
+        names,
+        ["dataset", "train", "evaluate", "train-device", "export"]
+    );
+    assert_eq!(read_json(&out.join("run/run.json"))["config"], "paper");
+    let card = read_json(&out.join("export/device.card.json"));
+    assert_eq!(card["run"], out.join("run-device").display().to_string());
+    assert_eq!(card["config"], "device");
     let _ = std::fs::remove_dir_all(&dir);
 }

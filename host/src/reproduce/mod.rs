@@ -5,8 +5,10 @@
 //!   dataset/      cardiotwin dataset generate
 //!   run/          cardiotwin train (all 7 combinations × seeds)
 //!   eval/         cardiotwin evaluate (report.md, figures, metrics.json, summary.*)
-//!   run-device/   cardiotwin train --config device --combos ppg+apw+bcg (the wearable's
-//!                 model: the paper's CNN with a 48-wide context and a smaller flow)
+//!   run-device/   `paper` only: cardiotwin train --config device --combos ppg+apw+bcg
+//!                 (the wearable's model: the paper's CNN with a 48-wide context and a
+//!                 5 × [64, 64] flow; `quick` trains every combination in that size, so
+//!                 its own ppg+apw+bcg model is the one exported)
 //!   export/       cardiotwin export-model: device.ctm + device.card.json (int8 weights,
 //!                 float-vs-quantised fidelity on the test set, appended to report.md)
 //!   stages.json   wall time of each stage in the invocation that ran it
@@ -22,7 +24,7 @@
 //!
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
-//! | `quick` | `quick` (dx 1 cm) | 2000 | `quick` config (paper architecture, batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
 //! | `paper` | `fast` (dx 0.5 cm, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
 //! Cost on 2 idle cores (measured, `quick`): the dataset 270 s (7.4 simulations/s,
@@ -97,8 +99,13 @@ pub struct Plan {
     pub n: u64,
     /// Prior seed.
     pub prior_seed: u64,
-    /// Training configuration (`paper`).
+    /// Training configuration (`paper`, `device`, …).
     pub config: String,
+    /// The exported wearable model is the run's own ppg+apw+bcg model (its
+    /// configuration is device-sized); otherwise a `device`-config model is trained
+    /// beside the run for the export (stage `train-device`).
+    #[serde(default)]
+    pub export_from_run: bool,
     /// Maximum epochs (None: the configuration's 5000 with early stopping).
     pub max_epochs: Option<usize>,
     /// Seeds per combination.
@@ -118,7 +125,8 @@ impl Plan {
                 sim: "quick".into(),
                 n: 2000,
                 prior_seed: 0,
-                config: "quick".into(),
+                config: "device".into(),
+                export_from_run: true,
                 max_epochs: Some(40),
                 seeds: 1,
                 samples: 300,
@@ -130,6 +138,7 @@ impl Plan {
                 n: 10_000,
                 prior_seed: 0,
                 config: "paper".into(),
+                export_from_run: false,
                 max_epochs: None,
                 seeds: 3,
                 samples: 1000,
@@ -156,6 +165,17 @@ impl Plan {
         if p.seeds == 0 || p.n < 10 {
             bail!("reproduce needs at least one seed and 10 simulations");
         }
+        if p.export_from_run
+            && !Combo::parse_list(&p.combos)?
+                .iter()
+                .any(|c| c.name() == DEVICE_COMBO)
+        {
+            bail!(
+                "reproduce --preset {} exports the run's {DEVICE_COMBO} model: --combos must include {DEVICE_COMBO} (got '{}')",
+                p.preset,
+                p.combos
+            );
+        }
         Ok(p)
     }
 
@@ -175,7 +195,7 @@ impl Plan {
             self.samples
         )];
         if self.preset == "quick" {
-            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.05 on the standardised biomarkers that fades with the learning rate — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.05 on the standardised biomarkers that fades with the learning rate — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.sim != "paper" {
             v.push(format!(
@@ -310,17 +330,10 @@ const FIDELITY_MIN_SAMPLES: usize = 1000;
 /// The combination the wearable runs and `reproduce` exports.
 const DEVICE_COMBO: &str = "ppg+apw+bcg";
 
-/// Trains the `device`-config model of [`DEVICE_COMBO`] (same dataset, split, epoch cap
-/// and first seed as the paper-config models) and exports it to `export/device.ctm`.
-/// Reuses an export whose card names the same source weights and whose file still
-/// loads with this firmware (a changed format re-exports).
-fn device_stages(
-    plan: &Plan,
-    dataset: &Path,
-    run: &Path,
-    export: &Path,
-    quiet: bool,
-) -> Result<(StageTime, StageTime, ModelCard)> {
+/// Trains the `device`-config model of [`DEVICE_COMBO`] beside a run whose own
+/// configuration is too large for the wearable (same dataset, split, epoch cap and first
+/// seed as the run's models).
+fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<StageTime> {
     let started = Instant::now();
     let mut cfg = NpeConfig::device();
     if let Some(e) = plan.max_epochs {
@@ -339,7 +352,7 @@ fn device_stages(
         !quiet,
         1,
     )?;
-    let train = StageTime {
+    Ok(StageTime {
         stage: "train-device".into(),
         seconds: started.elapsed().as_secs_f64(),
         reused: done,
@@ -347,9 +360,20 @@ fn device_stages(
             "`device` config, {DEVICE_COMBO}: {} epochs",
             outcomes.iter().map(|o| o.epochs).sum::<usize>()
         ),
-    };
+    })
+}
 
+/// Exports the first-seed [`DEVICE_COMBO`] model of `run` to `export/device.ctm`.
+/// Reuses an export whose card names the same source weights and whose file still
+/// loads with this firmware (a changed format re-exports).
+fn export_stage(
+    plan: &Plan,
+    run: &Path,
+    export: &Path,
+    quiet: bool,
+) -> Result<(StageTime, ModelCard)> {
     let started = Instant::now();
+    let combo = Combo::parse(DEVICE_COMBO)?;
     let ctm = export.join("device.ctm");
     let card_file = card_path(&ctm);
     let weights = model_dir(run, &combo, 0).join("model.bpk");
@@ -399,7 +423,7 @@ fn device_stages(
         card
     };
     let flagged = card.fidelity.rows.iter().filter(|r| r.flagged).count();
-    let export_st = StageTime {
+    let st = StageTime {
         stage: "export".into(),
         seconds: started.elapsed().as_secs_f64(),
         reused: reusable,
@@ -410,7 +434,7 @@ fn device_stages(
             card.fidelity.rows.len()
         ),
     };
-    Ok((train, export_st, card))
+    Ok((st, card))
 }
 
 /// Runs `cardiotwin reproduce`.
@@ -485,26 +509,38 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         ),
     });
     write_json(&stages_path, &stages)?;
-    let (run_device, export_dir) = (out.join("run-device"), out.join("export"));
-    let (train_st, export_st, card) =
-        device_stages(&plan, &dataset, &run_device, &export_dir, args.quiet).with_context(
-            || {
+    let export_dir = out.join("export");
+    let source = if plan.export_from_run {
+        stages.stages.retain(|s| s.stage != "train-device");
+        run_dir.clone()
+    } else {
+        let run_device = out.join("run-device");
+        let st =
+            train_device_stage(&plan, &dataset, &run_device, args.quiet).with_context(|| {
                 format!(
-                    "reproduce: stage 'train-device'/'export' failed ({})",
-                    export_dir.display()
+                    "reproduce: stage 'train-device' failed ({})",
+                    run_device.display()
                 )
-            },
-        )?;
+            })?;
+        eprintln!(
+            "reproduce: {} {:.1} s ({})",
+            st.stage, st.seconds, st.detail
+        );
+        stages.set(st);
+        write_json(&stages_path, &stages)?;
+        run_device
+    };
+    let (st, card) = export_stage(&plan, &source, &export_dir, args.quiet).with_context(|| {
+        format!(
+            "reproduce: stage 'export' failed ({})",
+            export_dir.display()
+        )
+    })?;
     eprintln!(
         "reproduce: {} {:.1} s ({})",
-        train_st.stage, train_st.seconds, train_st.detail
+        st.stage, st.seconds, st.detail
     );
-    eprintln!(
-        "reproduce: {} {:.1} s ({})",
-        export_st.stage, export_st.seconds, export_st.detail
-    );
-    stages.set(train_st);
-    stages.set(export_st);
+    stages.set(st);
     write_json(&stages_path, &stages)?;
 
     ctx.stages = stages.stages.clone();
@@ -533,11 +569,12 @@ fn append_export_section(report: &Path, card: &ModelCard) -> Result<()> {
         .open(report)
         .with_context(|| format!("cannot append to {}", report.display()))?;
     let text = format!(
-        "\n## Exported device model ({DEVICE_COMBO}, `device` config, int8 weights)\n\n\
+        "\n## Exported device model ({DEVICE_COMBO}, `{}` config, int8 weights)\n\n\
          `{}`: {} bytes ({} bytes of weights). Float (f32 reference) vs quantised \
          (firmware library on the host, same base draws) on the {} held-out test cases, \
          {} draws each; the noise-floor columns redraw the float model with other seeds, \
          the size of Monte-Carlo differences in the mode-based R².\n\n```text\n{}```\n",
+        card.config,
         card.model_file,
         card.sizes.file_bytes,
         card.sizes.weight_bytes,

@@ -5,7 +5,9 @@
 //! after the variables `0..i` are known; [`invert_lanes`] computes each hidden
 //! unit exactly once, as soon as the variables its degree covers are final, and output
 //! i right after: one conditioner pass per transform, for [`LANES`] draws at once (each
-//! weight row read once for all of them). [`invert_naive`] recomputes the
+//! weight row read once for all of them; [`sample_lanes`] takes all draws through one
+//! transform before the next, so the transform's unit records and block schedule
+//! are prepared once, [`prepare`]). [`invert_naive`] recomputes the
 //! whole conditioner D times (as the float model's `inverse` does); both give the
 //! same bits, because output i only ever reads final inputs in either order.
 //!
@@ -18,7 +20,7 @@
 use crate::format::{Made, MadeLayer};
 use crate::kernels::dense::{dot_i8, dot_i8_i16};
 use crate::kernels::dsp::{
-    Bias, LANE_UNITS, LANES, LaneBuf, dot_made, dot4_lanes2, lane_index, lanes_block,
+    BlockRun, LANE_UNITS, LANES, LaneBuf, UnitRec, dot_made, dot4_lanes2, lane_index, lanes_run,
 };
 use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
@@ -32,12 +34,29 @@ pub const MAX_CTX_TERMS: usize = 1024;
 /// ½·ln(2π).
 pub const HALF_LN_2PI: f32 = 0.918_938_5;
 
+/// Unit records of one transform ([`prepare`]): [`LANE_UNITS`] per layer, and
+/// one more that the last unit's look-ahead reads.
+pub const UNIT_RECS: usize = MAX_MADE_LAYERS * LANE_UNITS + 1;
+
 /// Working memory of the flow.
 #[derive(Debug, Clone, Copy)]
+#[repr(C)]
 pub struct FlowScratch {
-    pub(crate) ctx_term: [i32; MAX_CTX_TERMS],
     work: Work,
+    pub(crate) ctx_term: [i32; MAX_CTX_TERMS],
+    /// The records of the transform being inverted (layer `l`, unit `u` at
+    /// `l · LANE_UNITS + u`).
+    units: [UnitRec; UNIT_RECS],
+    /// Explicit tail padding: the struct has no padding bytes, so a union that
+    /// starts it whole (`Scratch`) holds only initialised bytes.
+    pad: [u8; FLOW_PAD],
 }
+
+const FLOW_BYTES: usize = core::mem::size_of::<Work>()
+    + core::mem::size_of::<[i32; MAX_CTX_TERMS]>()
+    + core::mem::size_of::<[UnitRec; UNIT_RECS]>();
+const FLOW_PAD: usize = FLOW_BYTES.next_multiple_of(core::mem::align_of::<Work>()) - FLOW_BYTES;
+const _: () = assert!(core::mem::size_of::<FlowScratch>() == FLOW_BYTES + FLOW_PAD);
 
 const _: () = assert!(LANE_UNITS * LANES >= MAX_HIDDEN && LANE_UNITS >= MAX_DIM);
 
@@ -72,8 +91,10 @@ impl FlowScratch {
     /// Zeroed.
     pub const fn new() -> Self {
         Self {
-            ctx_term: [0; MAX_CTX_TERMS],
             work: Work::new(),
+            ctx_term: [0; MAX_CTX_TERMS],
+            units: [UnitRec::ZERO; UNIT_RECS],
+            pad: [0; FLOW_PAD],
         }
     }
 }
@@ -303,19 +324,89 @@ fn affine(am: i32, aa: i32, sm: f32, sa: f32, bound: f32, z: f32) -> (f32, f32) 
     (z * e + mu, al)
 }
 
+/// The degree blocks of one transform: layer `l`'s block of degree `k` at
+/// `k · MAX_MADE_LAYERS + l`.
+pub type Runs<'a> = [BlockRun<'a>; MAX_DIM * MAX_MADE_LAYERS];
+
+/// Prepares transform `m` for [`invert_lanes`], once for every batch of draws:
+/// `units` gets each hidden unit's record ([`UnitRec`]: bias or context term, tail
+/// word, requantisation, output slot; layer `l`'s unit `u` at `l · LANE_UNITS + u`)
+/// and `runs` each degree block ([`Runs`]), in the schedule of [`invert_lanes`].
+/// Returns `false` if `p` does not fit the lanes or a length disagrees (never for a
+/// plan that built).
+pub fn prepare<'m>(
+    m: &Made<'m>,
+    p: &Plan,
+    ctx_term: &[i32],
+    dim: usize,
+    units: &mut [UnitRec],
+    runs: &mut Runs<'m>,
+) -> bool {
+    let nl = p.nl.min(MAX_MADE_LAYERS).min(m.layers.len());
+    let dim = dim.min(MAX_DIM);
+    if !p.lanes || units.len() < nl * LANE_UNITS + 1 {
+        return false;
+    }
+    for r in runs.iter_mut() {
+        *r = BlockRun::EMPTY;
+    }
+    for (l, layer) in m.layers.iter().enumerate().take(nl) {
+        let w = layer.weight.as_i8();
+        let (mut u, mut off) = (0usize, 0usize);
+        for k in 0..dim {
+            let n = if l == 0 { k } else { cnt(p, l - 1, k) };
+            let (u0, off0) = (u, off);
+            while u < cnt(p, l, k) {
+                let bias = if l == 0 {
+                    ctx_term.get(u).copied().unwrap_or(0)
+                } else {
+                    layer.bias.at(u, 0)
+                };
+                let row = w.get(off..off + n).unwrap_or(&[]);
+                let r = UnitRec::new(
+                    u,
+                    bias,
+                    row,
+                    n,
+                    layer.requant.mult.at(u, 0),
+                    layer.requant.shift.at(u, 62),
+                );
+                let Some(slot) = units.get_mut(l * LANE_UNITS + u) else {
+                    return false;
+                };
+                *slot = r;
+                u += 1;
+                off += n;
+            }
+            if u > u0 {
+                let rows = w.get(off0..).unwrap_or(&[]);
+                let b = BlockRun::new(rows, n, u - u0, l * LANE_UNITS + u0, units.len());
+                let (Some(b), Some(slot)) = (b, runs.get_mut(k * MAX_MADE_LAYERS + l)) else {
+                    return false;
+                };
+                *slot = b;
+            }
+        }
+    }
+    true
+}
+
 /// Inverts transform `m` (noise side `z` → data side `y`) for [`LANES`] draws at
-/// once (`z[lane]`, `y[lane]`, the first `dim` variables), computing each hidden unit
-/// once, in degree order: the units of one degree as one block ([`lanes_block`]),
-/// each weight row read once for all lanes, then output `k` ([`dot4_lanes2`]).
-/// Returns Σ α per lane (zeros if `p` does not fit the lanes).
+/// once (`z`: up to [`LANES`] draws of `dim` variables one after the other, lanes
+/// past them see zeros; `y[lane]`: the first `dim` variables), computing each hidden
+/// unit once, in degree order: the units of one degree as one block ([`lanes_run`],
+/// from the transform's `units` and `runs`, [`prepare`]), each weight row read once
+/// for all lanes, then output `k` ([`dot4_lanes2`]). Returns Σ α per lane (zeros if
+/// `p` does not fit the lanes).
 #[allow(clippy::too_many_arguments)]
 pub fn invert_lanes(
     m: &Made<'_>,
     p: &Plan,
-    ctx_term: &[i32],
+    units: &[UnitRec],
+    runs: &Runs<'_>,
     bound: f32,
     dim: usize,
-    z: &LaneVars,
+    z: &[f32],
     y: &mut LaneVars,
     fs: &mut Work,
 ) -> [f32; LANES] {
@@ -325,40 +416,19 @@ pub fn invert_lanes(
     if nl == 0 || !p.lanes {
         return sum;
     }
-    let mut off = [0usize; MAX_MADE_LAYERS];
-    let mut done = [0usize; MAX_MADE_LAYERS];
     let (mut off_mu, mut off_a) = (0usize, p.a_start);
     let Work { h, xq } = fs;
     let inv = m.x_inv_scale;
     let ow = m.output_weight.as_i8();
     for k in 0..dim {
-        for (l, layer) in m.layers.iter().enumerate().take(nl) {
-            let end = cnt(p, l, k);
-            let n = if l == 0 { k } else { cnt(p, l - 1, k) };
-            let w = layer.weight.as_i8();
-            let (lo, hi) = h.split_at_mut(l);
-            let Some(out) = hi.first_mut() else { break };
-            let (Some(dl), Some(ol)) = (done.get_mut(l), off.get_mut(l)) else {
+        for l in 0..nl {
+            let Some(run) = runs.get(k * MAX_MADE_LAYERS + l) else {
                 break;
             };
-            let u0 = *dl;
-            let count = end.saturating_sub(u0);
-            let row = w.get(*ol..).unwrap_or(&[]);
-            let bias = if l == 0 {
-                Bias::Ram(ctx_term)
-            } else {
-                Bias::Le(layer.bias)
-            };
-            let rq = &layer.requant;
-            let input = match lo.last() {
-                Some(prev) if l > 0 => prev,
-                _ => &*xq,
-            };
-            if count > 0 {
-                lanes_block(row, n, count, u0, bias, rq, input, out);
-            }
-            *dl = end.max(u0);
-            *ol += count * n;
+            let (lo, hi) = h.split_at_mut(l);
+            let Some(out) = hi.first_mut() else { break };
+            let input = lo.last().unwrap_or(xq);
+            lanes_run(run, units, input, out);
         }
         let n = cnt(p, nl - 1, k);
         let Some(hl) = h.get(nl - 1) else { break };
@@ -385,7 +455,7 @@ pub fn invert_lanes(
         off_a += n;
         let at = lane_index(LANE_UNITS, k, 0);
         for lane in 0..LANES {
-            let zk = z.get(lane).and_then(|r| r.get(k)).copied().unwrap_or(0.0);
+            let zk = z.get(lane * dim + k).copied().unwrap_or(0.0);
             let (v, al) = affine(am[lane], aa[lane], sm, sa, bound, zk);
             sum[lane] += al;
             if let Some(yk) = y.get_mut(lane).and_then(|r| r.get_mut(k)) {
@@ -563,10 +633,12 @@ fn lanes_fit(model: &Model<'_>, plans: &Plans) -> bool {
     nt <= plans.len() && plans.iter().take(nt).all(|p| p.is_some_and(|p| p.lanes))
 }
 
-/// Draws `log_q.len()` (≤ [`LANES`]) samples with [`invert_lanes`]: the base noise
-/// of draw 0, then of draw 1, … (the order [`sample_one`] would draw them in), then
-/// every transform for all lanes. Writes the standardised samples into `theta_z`
-/// (`log_q.len() × dim`) and `log q(θ_z | c)` into `log_q`.
+/// Draws `log_q.len()` samples with [`invert_lanes`]: the base noise of draw 0, then
+/// of draw 1, … (the order [`sample_one`] would draw them in), then each transform
+/// for all draws, [`LANES`] at a time, its unit records and blocks prepared once
+/// ([`prepare`]). Writes the standardised samples into `theta_z`
+/// (`log_q.len() × dim`, the draws between transforms too) and `log q(θ_z | c)` into
+/// `log_q`. The same operations per draw as draw-by-draw order, so the same bits.
 fn sample_lanes(
     model: &Model<'_>,
     plans: &Plans,
@@ -577,60 +649,76 @@ fn sample_lanes(
 ) -> Result<(), InferError> {
     let f = &model.payload().flow;
     let dim = usize::from(f.dim);
-    if dim == 0 || dim > MAX_DIM || log_q.len() > LANES {
+    if dim == 0 || dim > MAX_DIM {
         return Err(INTERNAL);
     }
-    let mut x: LaneVars = [[0.0; MAX_DIM]; LANES];
-    let mut y: LaneVars = [[0.0; MAX_DIM]; LANES];
-    let mut lq = [0.0f32; LANES];
-    for ((xs, l), _) in x.iter_mut().zip(lq.iter_mut()).zip(log_q.iter()) {
+    let theta_z = theta_z.get_mut(..log_q.len() * dim).ok_or(INTERNAL)?;
+    for (row, l) in theta_z.chunks_exact_mut(dim).zip(log_q.iter_mut()) {
         let mut sq = 0.0f32;
-        for v in xs.iter_mut().take(dim) {
+        for v in row.iter_mut() {
             *v = rng.normal();
             sq += *v * *v;
         }
         *l = -0.5 * sq - dim as f32 * HALF_LN_2PI;
     }
     let nt = f.transforms.len();
-    let ctx_len = fs.ctx_term.len();
-    let mut ct_end = ctx_offset(model, nt).min(ctx_len);
+    let FlowScratch {
+        ctx_term,
+        work,
+        units,
+        ..
+    } = fs;
+    let mut ct_end = ctx_offset(model, nt).min(ctx_term.len());
+    let mut y: LaneVars = [[0.0; MAX_DIM]; LANES];
+    let mut runs: Runs<'_> = [BlockRun::EMPTY; MAX_DIM * MAX_MADE_LAYERS];
     for t in (0..nt).rev() {
         let m = f.transforms.get(t).ok_or(INTERNAL)?;
         let h1 = m.layers.first().map(|l| l.degrees.len()).unwrap_or(0);
         let ct_start = ct_end.checked_sub(h1).ok_or(INTERNAL)?;
-        let ct = fs.ctx_term.get(ct_start..ct_end).ok_or(INTERNAL)?;
+        let ct = ctx_term.get(ct_start..ct_end).ok_or(INTERNAL)?;
         ct_end = ct_start;
         let p = plans.get(t).copied().flatten().ok_or(INTERNAL)?;
-        let sa = invert_lanes(m, &p, ct, f.log_scale_bound, dim, &x, &mut y, &mut fs.work);
-        for (l, s) in lq.iter_mut().zip(sa) {
-            *l -= s;
+        if !prepare(m, &p, ct, dim, units, &mut runs) {
+            return Err(INTERNAL);
         }
-        if t > 0 {
-            let perm = f.perms.get(t - 1).ok_or(INTERNAL)?;
-            for (xs, ys) in x.iter_mut().zip(y.iter()) {
-                for (j, &v) in ys.iter().enumerate().take(dim) {
-                    if let Some(s) = xs.get_mut(usize::from(perm.at(j, 0))) {
-                        *s = v;
+        let perm = match t {
+            0 => None,
+            _ => Some(f.perms.get(t - 1).ok_or(INTERNAL)?),
+        };
+        for (rows, lq) in theta_z.chunks_mut(LANES * dim).zip(log_q.chunks_mut(LANES)) {
+            let sa = invert_lanes(
+                m,
+                &p,
+                units,
+                &runs,
+                f.log_scale_bound,
+                dim,
+                rows,
+                &mut y,
+                work,
+            );
+            for (l, s) in lq.iter_mut().zip(sa) {
+                *l -= s;
+            }
+            for (row, ys) in rows.chunks_exact_mut(dim).zip(y.iter()) {
+                match perm {
+                    Some(perm) => {
+                        for (j, &v) in ys.iter().enumerate().take(dim) {
+                            if let Some(s) = row.get_mut(usize::from(perm.at(j, 0))) {
+                                *s = v;
+                            }
+                        }
                     }
+                    None => row.copy_from_slice(ys.get(..dim).ok_or(INTERNAL)?),
                 }
             }
-        } else {
-            x = y;
         }
-    }
-    for ((row, xs), (l, &v)) in theta_z
-        .chunks_exact_mut(dim)
-        .zip(x.iter())
-        .zip(log_q.iter_mut().zip(lq.iter()))
-    {
-        row.copy_from_slice(xs.get(..dim).ok_or(INTERNAL)?);
-        *l = v;
     }
     Ok(())
 }
 
 /// Draws `log_q.len()` samples into `theta_z` (`log_q.len() × dim`, standardised)
-/// and `log_q`: with [`sample_lanes`], [`LANES`] at a time, for
+/// and `log_q`: with [`sample_lanes`] ([`LANES`] at a time) for
 /// [`Sampler::OnePass`] on a model whose layers fit; one [`sample_one`] per draw
 /// otherwise. Either way the same bits for the same generator state.
 pub fn sample_batch(
@@ -647,9 +735,7 @@ pub fn sample_batch(
         return Err(INTERNAL);
     }
     if sampler == Sampler::OnePass && lanes_fit(model, plans) {
-        for (rows, lq) in theta_z.chunks_mut(LANES * dim).zip(log_q.chunks_mut(LANES)) {
-            sample_lanes(model, plans, rng, fs, rows, lq)?;
-        }
+        sample_lanes(model, plans, rng, fs, theta_z, log_q)?;
     } else {
         for (row, lq) in theta_z.chunks_exact_mut(dim).zip(log_q.iter_mut()) {
             *lq = sample_one(model, rng, fs, row)?;

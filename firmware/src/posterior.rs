@@ -121,7 +121,12 @@ union Shared {
     flow: FlowScratch,
 }
 
-const _: () = assert!(core::mem::size_of::<FlowScratch>() <= 2 * MAX_CONV_W16);
+// The union starts through its larger field, the flow's (no padding bytes), so both
+// fields read initialised bytes only.
+const _: () = assert!(
+    core::mem::size_of::<FlowScratch>() >= core::mem::size_of::<A8<[i16; MAX_CONV_W16]>>()
+        && core::mem::size_of::<Shared>() == core::mem::size_of::<FlowScratch>()
+);
 
 /// The preprocessing stream a [`Scratch`] lends ([`Scratch::stream`]).
 pub type WindowStream = Stream<WINDOW_LEN>;
@@ -173,7 +178,7 @@ impl Scratch {
         Self {
             cnn: CnnScratch::new(),
             shared: Shared {
-                w16: A8([0; MAX_CONV_W16]),
+                flow: FlowScratch::new(),
             },
             feats: [0; MAX_FEATURES],
             ctx16: [0; MAX_CONTEXT],

@@ -1,5 +1,6 @@
 //! QEMU kernel check: the portable and DSP (`SMLAD`) kernels on seeded random
-//! shapes must agree exactly; measures conv MACs per guest instruction on a
+//! shapes must agree exactly (the MADE lane blocks against a plain reference for
+//! every row length); measures conv MACs per guest instruction on a
 //! device-sized layer (40→40, k3, s2, 511 rows) for both paths, and one-pass vs
 //! naive MAF sampling on the embedded model (bits compared too). Prints one JSON
 //! line; exits 1 on any mismatch.
@@ -11,7 +12,11 @@ use cardiotwin_firmware::embed::conv_layer;
 use cardiotwin_firmware::flow::Sampler;
 use cardiotwin_firmware::format::{Conv, Requant};
 use cardiotwin_firmware::kernels::Path;
-use cardiotwin_firmware::kernels::dsp::{PatchBuf, dot_made, dot_made_plain};
+use cardiotwin_firmware::kernels::dsp::{
+    BlockRun, LANE_UNITS, LANES, LaneBuf, PatchBuf, UnitRec, dot_made, dot_made_plain, lane_index,
+    lanes_run,
+};
+use cardiotwin_firmware::kernels::requant::requant_fast;
 use cardiotwin_firmware::le::Le;
 use cardiotwin_firmware::rng::Rng;
 use cardiotwin_firmware::{Scratch, load};
@@ -33,6 +38,8 @@ static mut W16: cardiotwin_firmware::embed::A8<[i16; 5 * 1024]> =
     cardiotwin_firmware::embed::A8([0; 5 * 1024]);
 static mut P16: PatchBuf = PatchBuf::new();
 static mut SCRATCH: Scratch = Scratch::new();
+static mut LX: LaneBuf = LaneBuf([0; LANE_UNITS * LANES]);
+static mut LO: LaneBuf = LaneBuf([0; LANE_UNITS * LANES]);
 static mut SAMP: [f32; 8 * 16] = [0.0; 8 * 16];
 static mut SAMP2: [f32; 8 * 16] = [0.0; 8 * 16];
 
@@ -147,6 +154,56 @@ fn main() -> ! {
             *v = (rng.next_u32() % 255) as u8 as i8;
         }
         ok &= dot_made(&ws, &xs.0, n) == dot_made_plain(&ws, &xs.0, n);
+        cases += 1;
+    }
+    // MADE degree blocks on the lanes (`lanes_run`, the one-pass sampler's kernel):
+    // every row length up to LANE_UNITS (all tail and group-count shapes), 1–3 units
+    // at random slots, against `dot_made_plain` per lane and `requant_fast`.
+    // SAFETY: the only references to these statics.
+    let (lx, lo) = unsafe { (st(&raw mut LX), st(&raw mut LO)) };
+    for n in 0..=LANE_UNITS {
+        let count = 1 + n % 3;
+        let u0 = rng.next_u32() as usize % (LANE_UNITS - count + 1);
+        for v in lx.0.iter_mut() {
+            *v = ((rng.next_u32() % 65535) as i32 - 32767) as i16;
+        }
+        let mut w = [0i8; 3 * LANE_UNITS];
+        for v in w.iter_mut() {
+            *v = (rng.next_u32() % 255) as u8 as i8;
+        }
+        let w = &w[..count * n];
+        let mut recs = [UnitRec::ZERO; 4];
+        let mut rq = [(0i32, 0i32, 0u8); 3];
+        for (i, (r, q)) in recs.iter_mut().zip(rq.iter_mut()).take(count).enumerate() {
+            let bias = (rng.next_u32() % 20001) as i32 - 10000;
+            let mult = (1i32 << 30) + (rng.next_u32() >> 2) as i32;
+            let shift = 36 + (rng.next_u32() % 16) as u8;
+            *r = UnitRec::new(u0 + i, bias, &w[i * n..(i + 1) * n], n, mult, shift);
+            *q = (bias, mult, shift);
+        }
+        let Some(b) = BlockRun::new(w, n, count, 0, recs.len()) else {
+            ok = false;
+            continue;
+        };
+        lo.0.fill(0);
+        lanes_run(&b, &recs, lx, lo);
+        for (i, &(bias, mult, shift)) in rq.iter().enumerate().take(count) {
+            for lane in 0..LANES {
+                let mut xs = [0i16; LANE_UNITS];
+                for (j, v) in xs.iter_mut().enumerate() {
+                    *v = lx.0[lane_index(LANE_UNITS, j, lane)];
+                }
+                let acc = bias.wrapping_add(dot_made_plain(&w[i * n..(i + 1) * n], &xs, n));
+                let want = requant_fast(acc, mult, shift).clamp(0, 32767) as i16;
+                ok &= lo.0[lane_index(LANE_UNITS, u0 + i, lane)] == want;
+            }
+        }
+        // Nothing outside the block's slots.
+        for u in (0..LANE_UNITS).filter(|u| !(u0..u0 + count).contains(u)) {
+            for lane in 0..LANES {
+                ok &= lo.0[lane_index(LANE_UNITS, u, lane)] == 0;
+            }
+        }
         cases += 1;
     }
     // Device-sized layers: MACs per instruction.

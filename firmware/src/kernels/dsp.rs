@@ -524,10 +524,9 @@ pub fn reorder_made_row(row: &mut [i8]) {
     }
 }
 
+use super::requant::FAST_MIN_SHIFT;
 #[cfg(not(cardiotwin_dsp))]
-use super::requant::{FAST_MIN_SHIFT, requant_split};
-use crate::format::Requant;
-use crate::le::Le;
+use super::requant::requant_split;
 
 /// Draws processed together by [`dot4_lanes`] (the "lanes" of the batched MADE
 /// sampler).
@@ -636,15 +635,20 @@ pub fn dot4_lanes_plain(w: &[i8], n: usize, x: &[i16], acc: &mut [i32; LANES], c
             let t = tail_word(w, n).to_le_bytes();
             [t[0] as i8, t[2] as i8, t[1] as i8, t[3] as i8]
         };
-        for (lane, a) in acc.iter_mut().enumerate() {
-            let base = lane_index(cap, 4 * g, lane);
-            let xs = x.get(base..base + 4).unwrap_or(&[0; 4]);
-            let mut s = 0i32;
-            for (&wv, &xv) in word.iter().zip(xs) {
-                s = s.wrapping_add(i32::from(wv) * i32::from(xv));
-            }
-            *a = a.wrapping_add(s);
+        add_group(word, g, x, acc, cap);
+    }
+}
+
+/// `acc[lane] += word · x[group g, lane]` (weights in natural order).
+fn add_group(word: [i8; 4], g: usize, x: &[i16], acc: &mut [i32; LANES], cap: usize) {
+    for (lane, a) in acc.iter_mut().enumerate() {
+        let base = lane_index(cap, 4 * g, lane);
+        let xs = x.get(base..base + 4).unwrap_or(&[0; 4]);
+        let mut s = 0i32;
+        for (&wv, &xv) in word.iter().zip(xs) {
+            s = s.wrapping_add(i32::from(wv) * i32::from(xv));
         }
+        *a = a.wrapping_add(s);
     }
 }
 
@@ -662,6 +666,18 @@ macro_rules! lanes_smlad8 {
             "smlad r10, r8, r3, r10\n",
             "smlad r11, r9, r4, r11\n",
             "smlad r11, r8, r5, r11\n",
+        )
+    };
+}
+
+/// The tail group: its weight word (reordered, from the record) is in r8.
+#[cfg(cardiotwin_dsp)]
+macro_rules! lanes_tail {
+    () => {
+        concat!(
+            "sxtb16 r9, r8\n",
+            "sxtb16 r8, r8, ror #8\n",
+            lanes_smlad8!(),
         )
     };
 }
@@ -747,248 +763,247 @@ unsafe fn dot4_lanes_asm(w: &[i8], n: usize, x: &[i16], acc: &mut [i32; LANES]) 
     *acc = [a0, a1, a2, a3];
 }
 
-/// The first-layer context terms (RAM) or a hidden layer's biases (the payload):
-/// one int32 per unit.
+/// One MADE hidden unit as [`lanes_run`] reads it: its bias (the context term in the
+/// first layer), its row's `n mod 4` tail word, its requantisation and its output
+/// slot. Built once per transform ([`UnitRec::new`]) and read by every batch of
+/// draws, so the kernel does no per-call or per-unit setup beyond loading it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct UnitRec {
+    // Word offsets are fixed: the asm loads (bias, tail) and (mult, rc, out) pairs.
+    bias: i32,
+    /// The tail in the reordered group layout (zeros past the tail; 0 without one).
+    tail: u32,
+    mult: i32,
+    /// `2^(s−1)` for `s = shift − 32` in 1..=30 (the asm recovers `s` with `CLZ`).
+    rc: i32,
+    /// Byte offset of lane 0 of the unit in the output [`LaneBuf`] (always inside it).
+    out: u32,
+}
+
+impl UnitRec {
+    /// All zeros (a valid record: output slot of unit 0).
+    pub const ZERO: Self = Self {
+        bias: 0,
+        tail: 0,
+        mult: 0,
+        rc: 0,
+        out: 0,
+    };
+
+    /// Unit `u` (clamped below [`LANE_UNITS`]) with bias `bias`, the `n` weights of
+    /// its row (`row`, [`dot_made`] layout; a shorter row's missing tail weights read
+    /// as 0) and requantisation `(mult, shift)` (shift clamped to 33..=62, the
+    /// loader's rule for these layers).
+    pub fn new(u: usize, bias: i32, row: &[i8], n: usize, mult: i32, shift: u8) -> Self {
+        let s = u32::from(shift.clamp(FAST_MIN_SHIFT, 62)) - 32;
+        Self {
+            bias,
+            tail: tail_word(row, n),
+            mult,
+            rc: 1 << (s - 1),
+            out: 2 * lane_index(LANE_UNITS, u.min(LANE_UNITS - 1), 0) as u32,
+        }
+    }
+
+    /// `s` from `rc` (what the asm's `CLZ` gives).
+    #[cfg(not(cardiotwin_dsp))]
+    fn s(&self) -> u32 {
+        32 - self.rc.leading_zeros()
+    }
+}
+
+/// One degree block of a MADE hidden layer, prepared once per transform
+/// ([`BlockRun::new`]) and run for every batch of draws by [`lanes_run`]: `count`
+/// units whose rows (`n` weights each, [`dot_made`] layout) follow each other and
+/// whose records are `units[first..first + count]`. What the kernel needs per block
+/// is computed here once, not per call.
 #[derive(Debug, Clone, Copy)]
-pub enum Bias<'a> {
-    /// Context terms, computed per observation.
-    Ram(&'a [i32]),
-    /// Little-endian int32 biases.
-    Le(Le<'a, i32>),
-}
-
-impl Bias<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Bias::Ram(b) => b.len(),
-            Bias::Le(b) => b.len(),
-        }
-    }
-
-    #[cfg(not(cardiotwin_dsp))]
-    #[inline(always)]
-    fn at(&self, i: usize) -> i32 {
-        match self {
-            Bias::Ram(b) => b.get(i).copied().unwrap_or(0),
-            Bias::Le(b) => b.at(i, 0),
-        }
-    }
-
-    #[cfg(cardiotwin_dsp)]
-    fn as_ptr(&self) -> *const u8 {
-        match self {
-            Bias::Ram(b) => b.as_ptr().cast(),
-            Bias::Le(b) => b.bytes().as_ptr(),
-        }
-    }
-}
-
-/// One degree block of a MADE hidden layer for all [`LANES`] lanes: units
-/// `u0..u0 + count`, whose rows (`n` weights each, [`dot_made`] layout) follow each
-/// other from the start of `w`, against the input lanes `x`:
-/// `out[u, lane] = clamp(requant(bias[u] + Σ w·x), 0, 32767)`. Returns `false` (and
-/// writes nothing) if a length disagrees. On the M4 one `asm!` block runs the whole
-/// block (the [`dot4_lanes`] loop, requantisation and stores); elsewhere plain Rust
-/// gives the same values. Shifts must be 33..=62 (the loader's rule for these
-/// layers).
-#[allow(clippy::too_many_arguments)]
-#[inline(never)]
-pub fn lanes_block(
-    w: &[i8],
-    n: usize,
+#[repr(C)]
+pub struct BlockRun<'a> {
+    // Read by the asm (word offsets fixed): byte offsets of the first record and of
+    // the record pointer after the last unit (record `first + count`'s third word),
+    // the first row's last full weight group (rows are read backwards; may point
+    // before the rows when they have no full group, then it is never read), the
+    // byte offset of the first input group read in the input `LaneBuf`, `n + 4·g`
+    // (from one row's first group − 4 to the next row's last), and the row shape
+    // (`2·c + t`: `t` = a tail, `c` = 0, 1, even or odd ≥ 3 full groups `g`), the
+    // index of the unit loop's entry (`TBB`).
+    rec: usize,
+    end: usize,
+    w: *const i8,
+    px0: usize,
+    adv: usize,
+    mode: usize,
+    g: usize,
+    first: usize,
     count: usize,
-    u0: usize,
-    bias: Bias<'_>,
-    rq: &Requant<'_>,
-    x: &LaneBuf,
-    out: &mut LaneBuf,
-) -> bool {
-    let end = u0 + count;
-    if n > LANE_UNITS
-        || end > LANE_UNITS
-        || end > bias.len()
-        || end > rq.mult.len()
-        || end > rq.shift.len()
-        || count.checked_mul(n).is_none_or(|t| t > w.len())
-    {
-        return false;
+    n: usize,
+    rows: &'a [i8],
+}
+
+impl<'a> BlockRun<'a> {
+    /// No units (skipped by [`lanes_run`]).
+    pub const EMPTY: Self = Self {
+        rec: 0,
+        end: 0,
+        w: core::ptr::null(),
+        px0: 0,
+        adv: 0,
+        mode: 0,
+        g: 0,
+        first: 0,
+        count: 0,
+        n: 0,
+        rows: &[],
+    };
+
+    /// `count` rows of `n` weights from the start of `rows`, records from
+    /// `units[first]` on; `None` if `n` exceeds [`LANE_UNITS`], the rows are short or
+    /// the block (and the record after it, which the kernel reads ahead) does not
+    /// lie in `units_len` records.
+    pub fn new(
+        rows: &'a [i8],
+        n: usize,
+        count: usize,
+        first: usize,
+        units_len: usize,
+    ) -> Option<Self> {
+        let rows = rows.get(..count.checked_mul(n)?)?;
+        if n > LANE_UNITS || first.checked_add(count)? >= units_len {
+            return None;
+        }
+        let g = n / 4;
+        let rec = core::mem::size_of::<UnitRec>();
+        let c = match g {
+            0 | 1 => g,
+            _ => 2 + (g & 1),
+        };
+        Some(Self {
+            rec: rec * first,
+            end: rec * (first + count) + 8,
+            w: rows.as_ptr().wrapping_add(4 * g).wrapping_sub(4),
+            px0: LANE_BYTES - 32 * n.div_ceil(4),
+            adv: n + 4 * g,
+            mode: 2 * c + usize::from(n & 3 != 0),
+            g,
+            first,
+            count,
+            n,
+            rows,
+        })
     }
-    if count == 0 {
-        return true;
+}
+
+/// Runs `b` for all [`LANES`] lanes against the input lanes `x`, with the records
+/// `units` it was built for: `out[u, lane] = clamp(requant(bias[u] + Σ w·x), 0,
+/// 32767)` for its units. Nothing for an empty block or one whose records `units`
+/// does not hold. On the M4 one `asm!` block runs the whole block (the
+/// [`dot4_lanes`] loop, requantisation and stores); elsewhere plain Rust gives the
+/// same values from the same records.
+#[inline(never)]
+pub fn lanes_run(b: &BlockRun<'_>, units: &[UnitRec], x: &LaneBuf, out: &mut LaneBuf) {
+    if b.count == 0 || b.first + b.count >= units.len() {
+        return;
     }
     #[cfg(cardiotwin_dsp)]
-    {
-        // The asm reads each row's tail word whole: the last row goes through a
-        // padded copy where that would read past `w`.
-        let g = n / 4;
-        let (head, last) = if n & 3 == 0 || (count - 1) * n + 4 * g + 4 <= w.len() {
-            (count, false)
-        } else {
-            (count - 1, true)
-        };
-        if head > 0 {
-            // SAFETY: every pointer and length checked above; see `lanes_block_asm`.
-            unsafe { lanes_block_asm(&block_params(w, n, head, u0, bias, rq, x, out)) };
-        }
-        if last {
-            let mut pad = [0i8; LANE_UNITS + 4];
-            let at = (count - 1) * n;
-            if let (Some(d), Some(r)) = (pad.get_mut(..n), w.get(at..at + n)) {
-                d.copy_from_slice(r);
-            }
-            let p = block_params(&pad, n, 1, u0 + count - 1, bias, rq, x, out);
-            // SAFETY: as above, one row of n ≤ LANE_UNITS weights in a padded copy.
-            unsafe { lanes_block_asm(&p) };
-        }
-        true
-    }
+    // SAFETY: `BlockRun::new` checked its rows (count ≥ 1 rows of n ≤ LANE_UNITS
+    // weights; only their full groups are read) and the record offsets, which lie
+    // in `units` (count + 1 records from `first`, checked above); every record's
+    // output slot lies in a LaneBuf (`UnitRec`'s invariant); the ceil(n/4) input
+    // groups from px0 end at x's end; its mode is below 8 (the TBB table's length).
+    unsafe {
+        lanes_run_asm(b, units.as_ptr(), &x.0, &mut out.0)
+    };
     #[cfg(not(cardiotwin_dsp))]
     {
-        let mut o = 0usize;
-        for u in u0..end {
-            let mut acc = [bias.at(u); LANES];
-            dot4_lanes_plain(w.get(o..).unwrap_or(&[]), n, &x.0, &mut acc, LANE_UNITS);
-            let s = u32::from(rq.shift.at(u, 62).clamp(FAST_MIN_SHIFT, 62)) - 32;
-            let (m, rc) = (rq.mult.at(u, 0), 1i32 << (s - 1));
-            let at = lane_index(LANE_UNITS, u, 0);
+        let (n, g) = (b.n, b.g);
+        let recs = units.get(b.first..b.first + b.count).unwrap_or(&[]);
+        for (i, r) in recs.iter().enumerate() {
+            let mut acc = [r.bias; LANES];
+            let row = b.rows.get(i * n..i * n + 4 * g).unwrap_or(&[]);
+            dot4_lanes_plain(row, 4 * g, &x.0, &mut acc, LANE_UNITS);
+            if n & 3 != 0 {
+                let t = r.tail.to_le_bytes();
+                let word = [t[0] as i8, t[2] as i8, t[1] as i8, t[3] as i8];
+                add_group(word, g, &x.0, &mut acc, LANE_UNITS);
+            }
+            let at = r.out as usize / 2;
             if let Some(dst) = out.0.get_mut(at..at + 4 * LANES - 3) {
                 for (lane, &a) in acc.iter().enumerate() {
-                    dst[4 * lane] = requant_split(a, m, rc, s).clamp(0, 32767) as i16;
+                    dst[4 * lane] = requant_split(a, r.mult, r.rc, r.s()).clamp(0, 32767) as i16;
                 }
             }
-            o += n;
         }
-        true
     }
-}
-
-/// The frame of [`lanes_block_asm`] for `count` rows from `w` (lengths checked by
-/// [`lanes_block`]).
-#[cfg(cardiotwin_dsp)]
-#[allow(clippy::too_many_arguments)]
-fn block_params(
-    w: &[i8],
-    n: usize,
-    count: usize,
-    u0: usize,
-    bias: Bias<'_>,
-    rq: &Requant<'_>,
-    x: &LaneBuf,
-    out: &mut LaneBuf,
-) -> BlockParams {
-    let g = n / 4;
-    let total = n.div_ceil(4).min(LANE_UNITS / 4);
-    let u = u0.min(LANE_UNITS - 1);
-    BlockParams {
-        row: w.as_ptr(),
-        n,
-        bias: bias.as_ptr().wrapping_add(4 * u),
-        mult: rq.mult.bytes().as_ptr().wrapping_add(4 * u),
-        shift: rq.shift.bytes().as_ptr().wrapping_add(u),
-        out: out
-            .0
-            .as_mut_ptr()
-            .wrapping_add(lane_index(LANE_UNITS, u, 0)),
-        u,
-        count,
-        px0: x.0.as_ptr().wrapping_add(x.0.len() - 16 * total),
-        goff: 4 * g.saturating_sub(1),
-        tsh: if n & 3 == 0 { 0 } else { 32 - 8 * (n & 3) },
-        g,
-    }
-}
-
-/// What [`lanes_block_asm`] copies onto its own stack frame (word offsets fixed).
-#[cfg(cardiotwin_dsp)]
-#[repr(C)]
-struct BlockParams {
-    row: *const i8,   // 0: the current row (advances by n)
-    n: usize,         // 4
-    bias: *const u8,  // 8: bias of the current unit (advances by 4)
-    mult: *const u8,  // 12
-    shift: *const u8, // 16
-    out: *mut i16,    // 20: lane 0 of the current unit
-    u: usize,         // 24: the first unit (unused by the asm)
-    count: usize,     // 28: units left
-    px0: *const i16,  // 32: the first input group read (tail group first)
-    goff: usize,      // 36: byte offset of the last full weight group of a row
-    tsh: usize,       // 40: 32 − 8·(n mod 4), or 0 without a tail
-    g: usize,         // 44: full groups per row
 }
 
 /// # Safety
-/// `p` as [`lanes_block`] builds it: `count ≥ 1` rows of `n` weights (the last
-/// row's tail word readable whole), `count` biases, multipliers and shifts,
-/// the input [`LaneBuf`] holding the `ceil(n/4)` groups from `px0` to its end, the
-/// output [`LaneBuf`] holding units `u..u + count`.
+/// `b` as [`BlockRun::new`] built it, `units` holding its `count + 1` records, `x`
+/// and `out` a [`LaneBuf`]'s values (the input and the output layer).
 #[cfg(cardiotwin_dsp)]
-unsafe fn lanes_block_asm(p: &BlockParams) {
-    // SAFETY: see the function's contract; the asm keeps its 48-byte frame below
+#[inline(always)]
+unsafe fn lanes_run_asm(b: &BlockRun<'_>, units: *const UnitRec, x: &[i16], out: &mut [i16]) {
+    // SAFETY: see the function's contract; the asm keeps its 24-byte frame below
     // sp and restores sp before it ends.
     unsafe {
         core::arch::asm!(
-            "add r12, r0, #24",
-            "ldm r12, {{r1, r2, r3, r4, r5, r8}}",
-            "push {{r1, r2, r3, r4, r5, r8}}",
-            "ldm r0, {{r1, r2, r3, r4, r5, r8}}",
-            "push {{r1, r2, r3, r4, r5, r8}}",
-            // One unit.
+            "ldm r0, {{r4, r5, r8, r9, r10, r11}}",
+            "add r4, r4, r1",
+            "add r5, r5, r1",
+            "add r9, r9, r2",
+            "mov lr, r8",
+            // Frame: 0 out, 4 record, 8 end, 12 px0, 16 adv, 20 mode.
+            "push {{r3, r4, r5, r9, r10, r11}}",
+            "ldm r4!, {{r0, r8}}",
+            "mov r2, r4",
+            // One unit: r0 its bias, r8 its tail word, r2 its record's mult. The
+            // block's row shape picks the entry (every unit of a block has the same).
             "1:",
-            "ldr r2, [sp, #8]",
-            "ldr r0, [r2], #4",
-            "str r2, [sp, #8]",
             "mov r1, r0",
             "mov r10, r0",
             "mov r11, r0",
-            "ldr r12, [sp, #32]",
-            "ldr lr, [sp, #0]",
-            "ldr r2, [sp, #4]",
-            "add r2, lr, r2",
-            "str r2, [sp, #0]",
-            "ldr r2, [sp, #40]",
-            "cbz r2, 3f",
-            // The tail group: the row's last word, masked to its n mod 4 bytes
-            // and its middle bytes swapped into the reordered layout.
-            "ldr r4, [sp, #44]",
-            "ldr r8, [lr, r4, lsl #2]",
-            "lsl r8, r8, r2",
-            "lsr r8, r8, r2",
-            "eor r9, r8, r8, lsr #8",
-            "and r9, r9, #0xff00",
-            "eor r8, r8, r9",
-            "eor r8, r8, r9, lsl #8",
-            "sxtb16 r9, r8",
-            "sxtb16 r8, r8, ror #8",
-            lanes_smlad8!(),
-            "3:",
-            "ldr r4, [sp, #44]",
-            "cmp r4, #0",
-            "beq 5f",
-            "ldr r2, [sp, #36]",
-            "add lr, lr, r2",
-            "tst r4, #1",
-            "beq 4f",
+            "str r2, [sp, #4]",
+            "ldr r12, [sp, #12]",
+            "ldr r3, [sp, #20]",
+            "tbb [pc, r3]",
+            "0:",
+            ".byte (5f - 0b) / 2",  // no full group, no tail
+            ".byte (16f - 0b) / 2", // tail only
+            ".byte (14f - 0b) / 2", // one group
+            ".byte (13f - 0b) / 2", // tail, one group
+            ".byte (12f - 0b) / 2", // an even number of groups
+            ".byte (15f - 0b) / 2", // tail, an even number
+            ".byte (11f - 0b) / 2", // an odd number ≥ 3
+            ".byte (10f - 0b) / 2", // tail, an odd number ≥ 3
+            "10:",
+            lanes_tail!(),
+            "11:",
             lanes_group!(),
-            "tst r12, #{mask}",
-            "beq 5f",
-            "4:",
+            "12:",
             lanes_group!(),
             lanes_group!(),
             "tst r12, #{mask}",
-            "bne 4b",
-            // Requantise the 4 lanes and store them.
+            "bne 12b",
+            "b 5f",
+            "13:",
+            lanes_tail!(),
+            "14:",
+            lanes_group!(),
+            "b 5f",
+            "15:",
+            lanes_tail!(),
+            "b 12b",
+            "16:",
+            lanes_tail!(),
+            // Requantise the 4 lanes and store them: s = 32 − clz(rc).
             "5:",
-            "ldr r2, [sp, #12]",
-            "ldr r4, [r2], #4",
-            "str r2, [sp, #12]",
-            "ldr r2, [sp, #16]",
-            "ldrb r8, [r2], #1",
-            "str r2, [sp, #16]",
-            "sub r8, r8, #32",
-            "sub r5, r8, #1",
-            "mov r3, #1",
-            "lsl r5, r3, r5",
-            "ldr r9, [sp, #20]",
+            "ldr r2, [sp, #4]",
+            "ldm r2!, {{r4, r5, r9}}",
+            "ldr r3, [sp]",
+            "add r9, r9, r3",
+            "clz r8, r5",
+            "rsb r8, r8, #32",
             "smmla r3, r0, r4, r5",
             "asr r3, r3, r8",
             "usat r3, #15, r3",
@@ -1005,23 +1020,22 @@ unsafe fn lanes_block_asm(p: &BlockParams) {
             "asr r3, r3, r8",
             "usat r3, #15, r3",
             "strh r3, [r9, #24]",
-            // The next unit's slot: +1 value, or the next group (32 bytes lower).
-            // (the buffer is 512-aligned: bits 1–2 of the slot are the unit mod 4)
-            "add r9, r9, #2",
-            "tst r9, #6",
-            "it eq",
-            "subeq r9, r9, #40",
-            "str r9, [sp, #20]",
-            "ldr r2, [sp, #28]",
-            "subs r2, r2, #1",
-            "str r2, [sp, #28]",
+            // The next unit's bias and tail (the record after the block's last
+            // unit once more), and its row.
+            "ldm r2!, {{r0, r8}}",
+            "ldr r3, [sp, #16]",
+            "add lr, lr, r3",
+            "ldr r3, [sp, #8]",
+            "cmp r2, r3",
             "bne 1b",
-            "add sp, sp, #48",
+            "add sp, sp, #24",
             mask = const (LANE_BYTES - 1) & !31,
-            inout("r0") p as *const BlockParams => _,
-            out("r1") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
-            out("r8") _, out("r9") _, out("r10") _, out("r11") _, out("r12") _,
-            out("lr") _,
+            inout("r0") b as *const BlockRun<'_> => _,
+            inout("r1") units => _,
+            inout("r2") x.as_ptr() => _,
+            inout("r3") out.as_mut_ptr() => _,
+            out("r4") _, out("r5") _, out("r8") _, out("r9") _, out("r10") _,
+            out("r11") _, out("r12") _, out("lr") _,
         );
     }
 }

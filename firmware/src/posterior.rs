@@ -699,7 +699,7 @@ pub fn summarize(
         .map(|(k, _)| k)
         .unwrap_or(0);
     let mut out = Summaries::new();
-    let mut buf = [0.0f32; SORT_BUF];
+    let mut buf = [0u32; SORT_BUF];
     for j in 0..dim {
         let mut sum = 0.0f32;
         for i in 0..n {
@@ -707,13 +707,15 @@ pub fn summarize(
         }
         let mode = samples.get(best * dim + j).copied().unwrap_or(0.0);
         let (median, q05, q95) = if n <= SORT_BUF {
+            // Sorted as keys (integer compares): the same order as `total_cmp`, and
+            // `unkey` gives the same bits back.
             let col = buf.get_mut(..n).unwrap_or(&mut []);
             for (i, c) in col.iter_mut().enumerate() {
-                *c = samples.get(i * dim + j).copied().unwrap_or(0.0);
+                *c = key(samples.get(i * dim + j).copied().unwrap_or(0.0));
             }
-            col.sort_unstable_by(|a, b| a.total_cmp(b));
-            let col: &[f32] = col;
-            let at = |i: usize| col.get(i).copied().unwrap_or(0.0);
+            col.sort_unstable();
+            let col: &[u32] = col;
+            let at = |i: usize| col.get(i).map_or(0.0, |&k| unkey(k));
             (
                 quantile(&at, n, 0.5),
                 quantile(&at, n, 0.05),
@@ -761,5 +763,44 @@ mod tests {
             assert_eq!(big[j].mode, s[j]);
         }
         assert!(summarize(&s, &lq, 0, 2).is_err());
+    }
+
+    /// The on-stack path sorts keys: the same bits as sorting the floats by
+    /// `total_cmp` (signed zeros, infinities and NaNs included).
+    #[test]
+    fn key_sort_equals_total_cmp_sort() {
+        let mut rng = Rng::new(11);
+        let special = [
+            0.0f32,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        for (case, n) in [1usize, 2, 3, 20, 256, 511, 512].into_iter().enumerate() {
+            let dim = 3;
+            let s: std::vec::Vec<f32> = (0..n * dim)
+                .map(|i| match (i + case) % 7 {
+                    0 => special[(i / 7) % special.len()],
+                    1 => f32::from_bits(rng.next_u32()),
+                    _ => rng.normal(),
+                })
+                .collect();
+            let lq: std::vec::Vec<f32> = (0..n).map(|i| -(i as f32)).collect();
+            let got = summarize(&s, &lq, n, dim).unwrap();
+            for j in 0..dim {
+                let mut col: std::vec::Vec<f32> = (0..n).map(|i| s[i * dim + j]).collect();
+                col.sort_unstable_by(|a, b| a.total_cmp(b));
+                let at = |i: usize| col[i];
+                for (g, p) in [(got[j].median, 0.5), (got[j].q05, 0.05), (got[j].q95, 0.95)] {
+                    assert_eq!(
+                        g.to_bits(),
+                        quantile(&at, n, p).to_bits(),
+                        "n {n} col {j} p {p}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -72,13 +72,13 @@ fn qemu_posterior_samples_are_bit_identical_to_the_host_library() {
 const FLASH_BUDGET: u64 = 256 * 1024;
 const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
-/// Held limits, the values measured on models/device.ctm (format v3, int16 CNN
-/// activations) plus a margin where the budget is not met yet: nRF52840 image
-/// 257,236 B and RAM 47,120 B static + 7,036 B stack = 54,156 B (both budgets met and
-/// held), 20.79 M instructions (preprocess 3.11, CNN 6.62, flow 10.60, summaries 0.46).
+/// Held limits, all three budgets met and held at the budget. Measured on
+/// models/device.ctm (format v3, int16 CNN activations): nRF52840 image 255,036 B, RAM
+/// 49,168 B static + 6,496 B stack = 55,664 B, 19,011,720 instructions (preprocess
+/// 3.11 M, CNN 6.62 M, flow 8.91 M, summaries 0.37 M).
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
-const INSTRUCTIONS_HELD: u64 = 22_000_000;
+const INSTRUCTIONS_HELD: u64 = INSTRUCTION_BUDGET;
 
 #[test]
 fn qemu_infer_budget_report() {

@@ -152,24 +152,46 @@ fn qemu_kernels_portable_and_dsp_agree_and_one_pass_equals_naive() {
     let naive = j["sampling"]["naive_instructions_per_sample"]
         .as_u64()
         .unwrap();
-    let mpk = j["conv_40x40_s2"]["dsp_macs_per_kilo_instruction"]
-        .as_u64()
-        .unwrap();
-    // Budget ≥ 1000 (1 MAC per instruction): met (1,182 measured) and held.
-    assert!(
-        mpk >= 1000,
-        "conv 40→40 s2: {mpk} MACs per 1000 DSP instructions"
-    );
+    let mpk = |name: &str| j[name]["dsp_macs_per_kilo_instruction"].as_u64().unwrap();
+    // Floors, MACs per 1000 DSP instructions, a little under the measured figures
+    // (codegen shifts move them by ~1 %): 40→40 s2 and 40→20 s1 meet the budget of
+    // 1000 (1 MAC per instruction; measured 1,182 and 1,023); 20→10 s1 (c_out = 10:
+    // 3 padded groups of 4 and per-position call overhead, measured 561) and the first
+    // layer 1→40 s2 (c_in = 1: 3 MACs per output against ~8.5 instructions of
+    // accumulate, requantise and store, measured 307) are below it: see
+    // firmware/README.md for why and what reaching it would take.
+    for (name, floor) in [
+        ("conv_40x40_s2", 1000),
+        ("conv_40x20_s1", 1000),
+        ("conv_20x10_s1", 540),
+        ("conv_1x40_s2", 295),
+    ] {
+        let m = mpk(name);
+        assert!(
+            m >= floor,
+            "{name}: {m} MACs per 1000 DSP instructions (floor {floor})"
+        );
+    }
     assert!(
         one * 4 < naive,
         "one-pass {one} vs naive {naive} instructions per sample"
     );
+    let row = |name: &str| {
+        format!(
+            "{name}: {} MACs in {} DSP / {} portable instructions ({} per 1000)",
+            j[name]["macs"],
+            j[name]["dsp_instructions"],
+            j[name]["portable_instructions"],
+            j[name]["dsp_macs_per_kilo_instruction"]
+        )
+    };
     println!(
-        "qemu-kernels: {} cases identical (portable vs SMLAD); conv 40→40 s2: {} MACs in {} DSP / {} portable instructions; \
+        "qemu-kernels: {} cases identical (portable vs SMLAD); {}; {}; {}; {}; \
          sampling per draw: one-pass {one}, naive {naive} instructions (bit-identical)",
         j["cases"],
-        j["conv_40x40_s2"]["macs"],
-        j["conv_40x40_s2"]["dsp_instructions"],
-        j["conv_40x40_s2"]["portable_instructions"]
+        row("conv_40x40_s2"),
+        row("conv_40x20_s1"),
+        row("conv_20x10_s1"),
+        row("conv_1x40_s2"),
     );
 }

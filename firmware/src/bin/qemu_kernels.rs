@@ -32,8 +32,8 @@ static mut B: [u8; 64 * 4] = [0; 64 * 4];
 static mut M: [u8; 64 * 4] = [0; 64 * 4];
 static mut S: [u8; 64] = [0; 64];
 static mut X: [i16; MAXL] = [0; MAXL];
-static mut OUT_P: [i16; 16 * 1024] = [0; 16 * 1024];
-static mut OUT_D: [i16; 16 * 1024] = [0; 16 * 1024];
+static mut OUT_P: [i16; 24 * 1024] = [0; 24 * 1024];
+static mut OUT_D: [i16; 24 * 1024] = [0; 24 * 1024];
 static mut W16: cardiotwin_firmware::embed::A8<[i16; 5 * 1024]> =
     cardiotwin_firmware::embed::A8([0; 5 * 1024]);
 static mut P16: PatchBuf = PatchBuf::new();
@@ -58,10 +58,24 @@ struct Bufs {
     m: &'static mut [u8; 256],
     s: &'static mut [u8; 64],
     x: &'static mut [i16; MAXL],
-    op: &'static mut [i16; 16 * 1024],
-    od: &'static mut [i16; 16 * 1024],
+    op: &'static mut [i16; 24 * 1024],
+    od: &'static mut [i16; 24 * 1024],
     w16: &'static mut [i16; 5 * 1024],
     p16: &'static mut PatchBuf,
+}
+
+/// One layer's figures as a JSON member: name, MACs, portable and DSP instructions.
+struct Row(&'static str, u64, u64, u64);
+
+impl core::fmt::Display for Row {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let Row(name, macs, p, d) = *self;
+        write!(
+            f,
+            "\"{name}\":{{\"macs\":{macs},\"portable_instructions\":{p},\"dsp_instructions\":{d},\"dsp_macs_per_kilo_instruction\":{}}}",
+            macs * 1000 / d.max(1)
+        )
+    }
 }
 
 /// Runs one random layer on both paths; returns (MACs, portable instr, dsp instr, equal).
@@ -206,12 +220,13 @@ fn main() -> ! {
         }
         cases += 1;
     }
-    // Device-sized layers: MACs per instruction.
+    // Device-sized layers (the device CNN's shapes and lengths): MACs per instruction.
     let (m2, p2, d2, e2) = layer(&mut bf, &mut rng, 40, 40, 2, 511, &counter);
     let (m4, p4, d4, e4) = layer(&mut bf, &mut rng, 40, 20, 1, 42, &counter);
+    let (m3, p3, d3, e3) = layer(&mut bf, &mut rng, 20, 10, 1, 40, &counter);
     // The first convolution's shape (c_in = 1: the two-row kernel, an odd row count).
-    let (_, _, _, e1) = layer(&mut bf, &mut rng, 1, 40, 2, 511, &counter);
-    ok &= e2 && e4 && e1;
+    let (m1, p1, d1, e1) = layer(&mut bf, &mut rng, 1, 40, 2, 1024, &counter);
+    ok &= e2 && e4 && e3 && e1;
     // One-pass vs naive sampling on the embedded model.
     let (mut one, mut naive, mut same) = (0u64, 0u64, false);
     if let Ok(model) = load(MODEL) {
@@ -244,17 +259,13 @@ fn main() -> ! {
     }
     ok &= same;
     hprintln!(
-        "{{\"kernels\":\"portable vs dsp\",\"cases\":{},\"identical\":{},\"conv_40x40_s2\":{{\"macs\":{},\"portable_instructions\":{},\"dsp_instructions\":{},\"dsp_macs_per_kilo_instruction\":{}}},\"conv_40x20_s1\":{{\"macs\":{},\"portable_instructions\":{},\"dsp_instructions\":{},\"dsp_macs_per_kilo_instruction\":{}}},\"sampling\":{{\"one_pass_instructions_per_sample\":{},\"naive_instructions_per_sample\":{},\"bit_identical\":{}}}}}",
+        "{{\"kernels\":\"portable vs dsp\",\"cases\":{},\"identical\":{},{},{},{},{},\"sampling\":{{\"one_pass_instructions_per_sample\":{},\"naive_instructions_per_sample\":{},\"bit_identical\":{}}}}}",
         cases,
         ok,
-        m2,
-        p2,
-        d2,
-        m2 * 1000 / d2.max(1),
-        m4,
-        p4,
-        d4,
-        m4 * 1000 / d4.max(1),
+        Row("conv_40x40_s2", m2, p2, d2),
+        Row("conv_40x20_s1", m4, p4, d4),
+        Row("conv_20x10_s1", m3, p3, d3),
+        Row("conv_1x40_s2", m1, p1, d1),
         one,
         naive,
         same

@@ -106,7 +106,12 @@ impl Coeffs {
             pk: [0; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],
         };
         let co = usize::from(c.c_out).min(MAX_CHANNELS);
-        for (g, q) in k.pk.chunks_exact_mut(GROUP_WORDS).enumerate() {
+        // Only the groups the layer has (the rest stay zero, never read).
+        for (g, q) in
+            k.pk.chunks_exact_mut(GROUP_WORDS)
+                .take(co.div_ceil(4))
+                .enumerate()
+        {
             for ch in 0..4 {
                 let o = 4 * g + ch;
                 let (b, m, sh) = if o < co {
@@ -265,26 +270,19 @@ pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'
 }
 
 /// DSP form of [`conv_at`] on a patch already widened by [`widen_patch`]: `w16` from
-/// [`prepare_w16`] for this layer. On the M4 the groups whose 4 outputs all exist run
-/// in one [`dsp::conv_groups`] call; the rest (and everything elsewhere) in Rust.
+/// [`prepare_w16`] for this layer. On the M4 all groups (a partial last one included)
+/// run in one [`dsp::conv_groups`] call; elsewhere in Rust.
 #[inline]
 pub fn conv_at_dsp(sh: Prepared, k: &Coeffs, w16: &[i16], patch16: &[i16], out: &mut [i16]) {
     let gl = 16 * sh.blocks;
-    let full = (out.len() / 4).min(sh.groups);
-    let done = if dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, full) {
-        if full == sh.groups {
-            return;
-        }
-        full
-    } else {
-        0
-    };
+    if dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, sh.groups) {
+        return;
+    }
     for (g, (wg, y)) in w16
         .chunks_exact(gl.max(1))
         .zip(out.chunks_mut(4))
         .take(sh.groups)
         .enumerate()
-        .skip(done)
     {
         let Some(q) = k.pk.get(GROUP_WORDS * g..GROUP_WORDS * (g + 1)) else {
             return;

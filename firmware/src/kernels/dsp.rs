@@ -77,6 +77,29 @@ pub fn copy_i16(src: &[i16], dst: &mut [i16]) {
                 }
                 done += 8;
             }
+            // The last < 8 values in line: a scalar loop here becomes a `memcpy`
+            // call (~100 instructions for 4 values).
+            let rem = n - done;
+            // SAFETY: rem < 8 more values of each slice from `done` (a multiple of 8:
+            // word-aligned); words first, then one halfword if rem is odd.
+            unsafe {
+                let (mut s, mut d) = (src.as_ptr().add(done), dst.as_mut_ptr().add(done));
+                for _ in 0..rem / 2 {
+                    core::arch::asm!(
+                        "ldr {t}, [{s}], #4",
+                        "str {t}, [{d}], #4",
+                        s = inout(reg) s,
+                        d = inout(reg) d,
+                        t = out(reg) _,
+                        options(nostack),
+                    );
+                }
+                if rem & 1 == 1 {
+                    *d = *s;
+                }
+                let _ = (&mut s, &mut d);
+            }
+            done = n;
         }
     }
     if let (Some(d), Some(s)) = (dst.get_mut(done..n), src.get(done..n)) {
@@ -233,7 +256,9 @@ unsafe fn dot4_asm(pw: *const i16, px: *const i16, blocks: usize, acc: &mut [i32
 /// groups, the [`dot4_i16`] sums of its 4 channels plus their biases, requantised
 /// (`coef`: [`crate::kernels::conv::GROUP_WORDS`] words per group: 4 biases, then
 /// `(mult, rc, s)` per channel, `s` in 1..=30) and clamped to `0..=32767` into
-/// `out[4g..4g + 4]`. On the M4 one `asm!` block does it all and returns `true`;
+/// `out[4g..4g + 4]`; a last group that `out` holds only 1–3 outputs of (`c_out` not
+/// a multiple of 4) is written through a 4-value buffer and only those outputs
+/// copied. On the M4 one `asm!` block does it all and returns `true`;
 /// elsewhere, or if a length or alignment disagrees, nothing is written and it
 /// returns `false` (the caller computes the groups itself).
 #[inline]
@@ -253,28 +278,50 @@ pub fn conv_groups(
             && w.len() >= 16 * blocks * groups
             && x.len() == 4 * blocks
             && coef.len() >= 16 * groups
-            && out.len() >= 4 * groups
+            && out.len() > 4 * (groups - 1)
             && (w.as_ptr() as usize).is_multiple_of(4)
             && end.is_multiple_of(PATCH_BUF_BYTES)
             && 8 * blocks <= PATCH_BUF_BYTES;
         if ok {
+            let whole = out.len() >= 4 * groups;
+            // A partial last group: all groups into a buffer (the asm writes every
+            // value before it is read), then only `out.len()` values copied.
+            // Words: copy_i16's LDM path needs both sides word-aligned.
+            let mut buf = core::mem::MaybeUninit::<[u32; MAX_OUT / 2]>::uninit();
+            if !whole && 4 * groups > MAX_OUT {
+                return false;
+            }
             let p = GroupParams {
                 w: w.as_ptr(),
                 x: x.as_ptr(),
                 coef: coef.as_ptr(),
-                out: out.as_mut_ptr(),
+                out: if whole {
+                    out.as_mut_ptr()
+                } else {
+                    buf.as_mut_ptr().cast()
+                },
                 groups,
                 odd: blocks & 1,
                 rem: (blocks / 2) % 3,
             };
-            // SAFETY: lengths and alignment checked above; see `conv_groups_asm`.
+            // SAFETY: lengths and alignment checked above (4·groups ≤ MAX_OUT for
+            // the buffer); see `conv_groups_asm`.
             unsafe { conv_groups_asm(&p) };
+            if !whole {
+                // SAFETY: the asm wrote the first 4·groups > out.len() values.
+                let src = unsafe { core::slice::from_raw_parts(buf.as_ptr().cast(), out.len()) };
+                copy_i16(src, out);
+            }
             return true;
         }
     }
     let _ = (w, x, blocks, coef, out, groups);
     false
 }
+
+/// Outputs of one [`conv_groups`] call staged in its buffer (partial last group).
+#[cfg(cardiotwin_dsp)]
+const MAX_OUT: usize = crate::limits::MAX_CHANNELS.next_multiple_of(4);
 
 /// What [`conv_groups_asm`] copies onto its stack frame (word offsets fixed).
 #[cfg(cardiotwin_dsp)]

@@ -155,15 +155,15 @@ fn qemu_kernels_portable_and_dsp_agree_and_one_pass_equals_naive() {
     let mpk = |name: &str| j[name]["dsp_macs_per_kilo_instruction"].as_u64().unwrap();
     // Floors, MACs per 1000 DSP instructions, a little under the measured figures
     // (codegen shifts move them by ~1 %): 40→40 s2 and 40→20 s1 meet the budget of
-    // 1000 (1 MAC per instruction; measured 1,182 and 1,023); 20→10 s1 (c_out = 10:
-    // 3 padded groups of 4 and per-position call overhead, measured 561) and the first
+    // 1000 (1 MAC per instruction; measured 1,183 and 1,033); 20→10 s1 (c_out = 10:
+    // 3 padded groups of 4 and per-position call overhead, measured 591) and the first
     // layer 1→40 s2 (c_in = 1: 3 MACs per output against ~8.5 instructions of
-    // accumulate, requantise and store, measured 307) are below it: see
+    // accumulate, requantise and store, measured 308) are below it: see
     // firmware/README.md for why and what reaching it would take.
     for (name, floor) in [
         ("conv_40x40_s2", 1000),
         ("conv_40x20_s1", 1000),
-        ("conv_20x10_s1", 540),
+        ("conv_20x10_s1", 570),
         ("conv_1x40_s2", 295),
     ] {
         let m = mpk(name);

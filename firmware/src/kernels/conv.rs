@@ -100,7 +100,9 @@ pub struct Coeffs {
 
 impl Coeffs {
     /// Decodes `c`'s bias and requantisation (shifts clamped to 33..=62, which the
-    /// loader enforces).
+    /// loader enforces). Always in line: called out of line it builds its 1 KiB
+    /// result in its own frame, on top of a fused CNN stage's (+940 B peak stack).
+    #[inline(always)]
     pub fn new(c: &Conv<'_>) -> Self {
         let mut k = Self {
             pk: [0; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],

@@ -33,7 +33,7 @@ impl Default for PatchBuf {
 }
 
 /// Copies `min(src.len(), dst.len())` int16 values; on the M4, when both are 4-byte
-/// aligned, 16 values per `LDM`/`STM` pair.
+/// aligned, 16 values per `LDM`/`STM` pair and the rest in words, in line.
 #[inline]
 pub fn copy_i16(src: &[i16], dst: &mut [i16]) {
     let n = src.len().min(dst.len());
@@ -44,23 +44,25 @@ pub fn copy_i16(src: &[i16], dst: &mut [i16]) {
         let aligned =
             (src.as_ptr() as usize).is_multiple_of(4) && (dst.as_ptr() as usize).is_multiple_of(4);
         let chunks = n / 16;
-        if aligned && chunks > 0 {
-            // SAFETY: reads and writes 16·chunks ≤ n values of the two slices, both
-            // word-aligned.
-            unsafe {
-                core::arch::asm!(
-                    "2:",
-                    "ldm {s}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
-                    "stm {d}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
-                    "subs {c}, {c}, #1",
-                    "bne 2b",
-                    s = inout(reg) src.as_ptr() => _,
-                    d = inout(reg) dst.as_mut_ptr() => _,
-                    c = inout(reg) chunks => _,
-                    out("r2") _, out("r3") _, out("r4") _, out("r5") _,
-                    out("r8") _, out("r9") _, out("r10") _, out("r11") _,
-                    options(nostack),
-                );
+        if aligned {
+            if chunks > 0 {
+                // SAFETY: reads and writes 16·chunks ≤ n values of the two slices,
+                // both word-aligned.
+                unsafe {
+                    core::arch::asm!(
+                        "2:",
+                        "ldm {s}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
+                        "stm {d}!, {{r2, r3, r4, r5, r8, r9, r10, r11}}",
+                        "subs {c}, {c}, #1",
+                        "bne 2b",
+                        s = inout(reg) src.as_ptr() => _,
+                        d = inout(reg) dst.as_mut_ptr() => _,
+                        c = inout(reg) chunks => _,
+                        out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+                        out("r8") _, out("r9") _, out("r10") _, out("r11") _,
+                        options(nostack),
+                    );
+                }
             }
             done = 16 * chunks;
             if n - done >= 8 {

@@ -147,6 +147,16 @@ fn evaluate_a_toy_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The stage names of a `stages.json`, in order.
+fn stage_names(stages: &serde_json::Value) -> Vec<&str> {
+    stages["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .filter_map(|v| v["stage"].as_str())
+        .collect()
+}
+
 #[test]
 fn reproduce_runs_and_reuses_stages() {
     let dir = tmp("reproduce");
@@ -176,12 +186,7 @@ fn reproduce_runs_and_reuses_stages() {
     assert!(first.contains("report:"), "{first}");
     assert!(out.join("eval/report.md").is_file());
     let stages = read_json(&out.join("stages.json"));
-    let names: Vec<&str> = stages["stages"]
-        .as_array()
-        .expect("stages")
-        .iter()
-        .filter_map(|v| v["stage"].as_str())
-        .collect();
+    let names = stage_names(&stages);
     // `quick` trains every combination in the device size and exports the run's own
     // ppg+apw+bcg model: no separate device training.
     assert_eq!(names, ["dataset", "train", "evaluate", "export"]);
@@ -270,12 +275,7 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     ]);
     assert!(text.contains("report:"), "{text}");
     let stages = read_json(&out.join("stages.json"));
-    let names: Vec<&str> = stages["stages"]
-        .as_array()
-        .expect("stages")
-        .iter()
-        .filter_map(|v| v["stage"].as_str())
-        .collect();
+    let names = stage_names(&stages);
     assert_eq!(
         names,
         ["dataset", "train", "evaluate", "train-device", "export"]

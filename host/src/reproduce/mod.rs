@@ -233,6 +233,16 @@ impl Stages {
         self.stages
             .sort_by_key(|s| order.iter().position(|o| *o == s.stage).unwrap_or(9));
     }
+
+    /// Reports a finished stage on stderr, records it and saves `stages.json`.
+    fn record(&mut self, st: StageTime, path: &Path) -> Result<()> {
+        eprintln!(
+            "reproduce: {} {:.1} s ({})",
+            st.stage, st.seconds, st.detail
+        );
+        self.set(st);
+        write_json(path, self)
+    }
 }
 
 fn dataset_stage(plan: &Plan, dir: &Path, args: &ReproduceArgs) -> Result<StageTime> {
@@ -468,15 +478,11 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
 
     let st = dataset_stage(&plan, &dataset, args)
         .with_context(|| format!("reproduce: stage 'dataset' failed ({})", dataset.display()))?;
-    eprintln!("reproduce: dataset {:.1} s ({})", st.seconds, st.detail);
-    stages.set(st);
-    write_json(&stages_path, &stages)?;
+    stages.record(st, &stages_path)?;
 
     let st = train_stage(&plan, &dataset, &run_dir, args.quiet)
         .with_context(|| format!("reproduce: stage 'train' failed ({})", run_dir.display()))?;
-    eprintln!("reproduce: train {:.1} s ({})", st.seconds, st.detail);
-    stages.set(st);
-    write_json(&stages_path, &stages)?;
+    stages.record(st, &stages_path)?;
 
     let started = Instant::now();
     let opts = EvalOptions {
@@ -498,7 +504,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         )
     })?;
     let secs = started.elapsed().as_secs_f64();
-    stages.set(StageTime {
+    let st = StageTime {
         stage: "evaluate".into(),
         seconds: secs,
         reused: ev.reused_models == ev.models.len(),
@@ -508,8 +514,8 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
             ev.summary.n_test,
             plan.samples
         ),
-    });
-    write_json(&stages_path, &stages)?;
+    };
+    stages.record(st, &stages_path)?;
     let export_dir = out.join("export");
     let source = if plan.export_from_run {
         stages.stages.retain(|s| s.stage != "train-device");
@@ -523,12 +529,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
                     run_device.display()
                 )
             })?;
-        eprintln!(
-            "reproduce: {} {:.1} s ({})",
-            st.stage, st.seconds, st.detail
-        );
-        stages.set(st);
-        write_json(&stages_path, &stages)?;
+        stages.record(st, &stages_path)?;
         run_device
     };
     let (st, card) = export_stage(&plan, &source, &export_dir, args.quiet).with_context(|| {
@@ -537,12 +538,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
             export_dir.display()
         )
     })?;
-    eprintln!(
-        "reproduce: {} {:.1} s ({})",
-        st.stage, st.seconds, st.detail
-    );
-    stages.set(st);
-    write_json(&stages_path, &stages)?;
+    stages.record(st, &stages_path)?;
 
     ctx.stages = stages.stages.clone();
     let report = crate::eval::report::write_report(&eval_dir, &ev, &ctx)?;

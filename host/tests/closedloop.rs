@@ -141,7 +141,6 @@ fn baseline_is_periodic_and_physiological() {
 }
 
 #[test]
-#[ignore = "known deviation: mPAP ≈ 24 mmHg at baseline (target 10–20) with Set B's pulmonary resistance and this heart's CO ≈ 6.6 L/min; see host/data/cardiovascular/README.md"]
 fn baseline_mpap_is_in_the_normal_range() {
     let b = run(&Theta::baseline()).biomarkers;
     assert!((10.0..=20.0).contains(&b[5]), "mPAP {:.1} mmHg", b[5]);

@@ -48,12 +48,24 @@ impl SlowModeExtrapolator {
     /// (estimated periodic state − sample) when one slow mode dominates, and then forgets
     /// the samples (the next jump needs three fresh cycles).
     pub fn push(&mut self, x: &[f64]) -> Option<Vec<f64>> {
+        match self.observe(x, 0.0) {
+            SlowMode::Jump(c) => Some(c),
+            SlowMode::Unknown | SlowMode::Settled => None,
+        }
+    }
+
+    /// As [`push`](Self::push), and says whether the slow mode is done with: a
+    /// correction whose largest component is below `jump_min` is not proposed but
+    /// reported as [`SlowMode::Settled`], as is a history whose differences are not one
+    /// decaying mode (what is left then is fast transients or the non-periodic floor,
+    /// which the cycle-to-cycle test judges).
+    pub fn observe(&mut self, x: &[f64], jump_min: f64) -> SlowMode {
         if self.history.len() == 3 {
             self.history.remove(0);
         }
         self.history.push(x.to_vec());
         if self.history.len() < 3 {
-            return None;
+            return SlowMode::Unknown;
         }
         let (x0, x1, x2) = (&self.history[0], &self.history[1], &self.history[2]);
         let d1: Vec<f64> = x1.iter().zip(x0).map(|(a, b)| a - b).collect();
@@ -61,18 +73,33 @@ impl SlowModeExtrapolator {
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
         let (n1, n2, c12) = (dot(&d1, &d1), dot(&d2, &d2), dot(&d1, &d2));
         if !(n1 > 0.0 && n2 > 0.0 && c12.is_finite()) {
-            return None;
+            return SlowMode::Settled;
         }
         let cosine = c12 / (n1 * n2).sqrt();
         let ratio = c12 / n1;
         if cosine < self.min_cosine || !(self.min_ratio..=self.max_ratio).contains(&ratio) {
-            return None;
+            return SlowMode::Settled;
         }
         let factor = ratio / (1.0 - ratio);
+        let c: Vec<f64> = d2.iter().map(|d| d * factor).collect();
+        if c.iter().all(|v| v.abs() < jump_min) {
+            return SlowMode::Settled;
+        }
         self.jumps += 1;
         self.history.clear();
-        Some(d2.iter().map(|d| d * factor).collect())
+        SlowMode::Jump(c)
     }
+}
+
+/// What [`SlowModeExtrapolator::observe`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SlowMode {
+    /// Fewer than three samples since the start or the last jump.
+    Unknown,
+    /// No slow mode left worth a jump.
+    Settled,
+    /// The correction to add to the last sample.
+    Jump(Vec<f64>),
 }
 
 #[cfg(test)]
@@ -100,6 +127,35 @@ mod tests {
         }
         assert!(c.iter().sum::<f64>().abs() < 1e-12);
         assert_eq!(e.jumps, 1);
+    }
+
+    #[test]
+    fn a_mode_below_the_jump_threshold_is_settled() {
+        let lam: f64 = 0.9;
+        let mut e = SlowModeExtrapolator::default();
+        let mut last = SlowMode::Unknown;
+        for n in 0..3 {
+            let x = [1.0 + 0.01 * lam.powi(n), 2.0 - 0.01 * lam.powi(n)];
+            last = e.observe(&x, 1.0);
+            if n < 2 {
+                assert_eq!(last, SlowMode::Unknown);
+            }
+        }
+        // The remaining distance is 0.01·λ² = 0.0081 per component, below 1.
+        assert_eq!(last, SlowMode::Settled);
+        assert_eq!(e.jumps, 0);
+        // With a threshold below it, the same history is a jump.
+        let mut e = SlowModeExtrapolator::default();
+        for n in 0..3 {
+            last = e.observe(&[1.0 + 0.01 * lam.powi(n), 2.0 - 0.01 * lam.powi(n)], 0.001);
+        }
+        let SlowMode::Jump(c) = last else {
+            panic!("expected a jump, got {last:?}");
+        };
+        assert!(
+            (c[0] + 0.0081).abs() < 1e-12 && (c[1] - 0.0081).abs() < 1e-12,
+            "{c:?}"
+        );
     }
 
     #[test]

@@ -687,24 +687,13 @@ impl Circulation0d {
                     }
                 }
                 prev = Some(s);
-                if let Some(e) = extrapolator.as_deref_mut() {
-                    let v = self.volumes();
-                    if let Some(c) = e.push(&v_mean) {
-                        // Keep the total exact: the correction sums to round-off only.
-                        let mut dv = [0.0; 15];
-                        dv.copy_from_slice(&c);
-                        let excess: f64 = dv.iter().sum();
-                        let big = (0..dv.len())
-                            .max_by(|&a, &b| v[a].total_cmp(&v[b]))
-                            .unwrap_or(0);
-                        dv[big] -= excess;
-                        let scale = self.safe_jump_fraction(&dv);
-                        if scale > 0.0 {
-                            self.add_to_volumes(&dv.map(|d| d * scale));
-                            prev = None;
-                        } else {
-                            e.reset();
-                        }
+                if let Some(e) = extrapolator.as_deref_mut()
+                    && let Some(c) = e.push(&v_mean)
+                {
+                    if self.apply_volume_jump(&c) > 0.0 {
+                        prev = None;
+                    } else {
+                        e.reset();
                     }
                 }
             }
@@ -717,17 +706,44 @@ impl Circulation0d {
         })
     }
 
-    /// The largest fraction (1, ½, ¼, …, down to 1/16, else 0) of the jump `dv` after
-    /// which every chamber (LV, RV, LA, RA, PA, PV) keeps at least half its volume
-    /// (venous and lumped volumes are stressed volumes and may have either sign).
+    /// Applies an extrapolation jump `c` ([`StateIndex::VOLUMES`] order, as proposed by
+    /// [`SlowModeExtrapolator::push`]) so that the total volume stays exact (its round-off
+    /// sum is taken from the largest compartment) and every chamber keeps at least half
+    /// its volume; returns the fraction of the jump applied (0 = none).
+    pub fn apply_volume_jump(&mut self, c: &[f64]) -> f64 {
+        if c.len() != StateIndex::VOLUMES.len() {
+            return 0.0;
+        }
+        let v = self.volumes();
+        let mut dv = [0.0; 15];
+        dv.copy_from_slice(c);
+        let excess: f64 = dv.iter().sum();
+        let big = (0..dv.len())
+            .max_by(|&a, &b| v[a].total_cmp(&v[b]))
+            .unwrap_or(0);
+        dv[big] -= excess;
+        let scale = self.safe_jump_fraction(&dv);
+        if scale > 0.0 {
+            self.add_to_volumes(&dv.map(|d| d * scale));
+        }
+        scale
+    }
+
+    /// The largest fraction (1, ½, ¼, …, down to 1/16, else 0) of the jump `dv` by
+    /// which no chamber (LV, RV, LA, RA, PA, PV) changes by more than half its volume
+    /// (or 5 mL, for a chamber near or below zero volume: with zero unstressed volume
+    /// an almost empty atrium can sit slightly below 0 at a negative pressure; venous
+    /// and lumped volumes are stressed volumes and may have either sign).
     fn safe_jump_fraction(&self, dv: &[f64; 15]) -> f64 {
         use StateIndex as S;
+        const FLOOR_ML: f64 = 10.0;
         let chambers = [S::V_LV, S::V_RV, S::V_LA, S::V_RA, S::V_PA, S::V_PU];
         let mut f = 1.0;
         while f >= 1.0 / 16.0 {
             let ok = StateIndex::VOLUMES.iter().zip(dv).all(|(&k, d)| {
-                let v = self.y[k] + f * d;
-                v.is_finite() && (!chambers.contains(&k) || v > 0.5 * self.y[k])
+                let step = f * d;
+                (self.y[k] + step).is_finite()
+                    && (!chambers.contains(&k) || step.abs() <= 0.5 * self.y[k].abs().max(FLOOR_ML))
             });
             if ok {
                 return f;

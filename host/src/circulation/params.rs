@@ -112,6 +112,8 @@ struct RawPcd {
 struct SmithCirculation {
     E_pa: f64,
     E_pu: f64,
+    // Set B's PVR (2.6 WU); the model takes circulation_0d.toml [pulmonary] instead.
+    #[allow(dead_code)]
     R_pul: f64,
 }
 
@@ -159,6 +161,7 @@ struct ChoicesFile {
     timing: RawTimingRule,
     capillaries: RawCapillaries,
     lumped_arteries: RawLumped,
+    pulmonary: RawR,
     initial: RawInitial,
 }
 
@@ -544,13 +547,9 @@ impl CirculationParams {
         let pulmonary = PulmonaryParams {
             e_pa: check(hf, &format!("{circ}.E_pa"), s.circulation.E_pa, true, MMHG)?,
             e_pu: check(hf, &format!("{circ}.E_pu"), s.circulation.E_pu, true, MMHG)?,
-            r_pul: check(
-                hf,
-                &format!("{circ}.R_pul"),
-                s.circulation.R_pul,
-                true,
-                MMHG,
-            )?,
+            // Set B's R_pul (PVR 2.6 WU) is replaced by a normal adult PVR
+            // (circulation_0d.toml [pulmonary]); it stays in the heart file as the source.
+            r_pul: check(CHOICES_FILE, "pulmonary.R", c.pulmonary.R, true, MMHG)?,
             r_pu_la: check(
                 PERIPHERAL_FILE,
                 "pulmonary.veins.R",

@@ -69,7 +69,8 @@ pub struct Comparison {
     pub max_signal_nrms: Vec<(String, f64)>,
 }
 
-fn compare(a: &ClosedLoopRun, b: &ClosedLoopRun) -> (Vec<f64>, Vec<f64>) {
+/// Relative biomarker errors and normalised RMS signal differences of `b` against the reference `a` (the benchmark's measures).
+pub fn compare(a: &ClosedLoopRun, b: &ClosedLoopRun) -> (Vec<f64>, Vec<f64>) {
     let rel = a
         .biomarkers
         .iter()
@@ -109,6 +110,8 @@ pub fn run(args: &ClosedLoopBenchArgs) -> Result<Comparison> {
             fixed_cycles: true,
             replicate_cycle: false,
             coarse_start_dx: None,
+            start_from: None,
+            extrapolate: false,
             ..pc
         },
         None => Preset::named(&args.reference)?,

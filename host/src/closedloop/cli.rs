@@ -132,7 +132,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "biomarkers": BIOMARKERS.iter().zip(r.biomarkers).map(|((k, u), v)| serde_json::json!({"name": k, "unit": u, "value": v})).collect::<Vec<_>>(),
         "cycles": r.cycles,
         "converged": r.converged,
-        "last_change": {"apw_mmhg": r.last_change[0], "lv_volume_ml": r.last_change[1]},
+        "last_change": {"apw_mmhg": r.last_change[0], "lv_volume_ml": r.last_change[1], "ppg_of_range": r.last_change[2]},
         "steps": r.steps,
         "nodes": r.nodes,
         "wall_s": r.wall_s,

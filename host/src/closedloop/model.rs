@@ -446,12 +446,14 @@ impl ClosedLoop {
         Ok(dt)
     }
 
-    /// The two periodicity probes now, cheaply: (t, APW in mmHg, LV volume in mL).
-    pub fn probe(&self) -> Result<(f64, f64, f64)> {
+    /// The periodicity probes now, cheaply: (t, [APW in mmHg, LV volume in mL, PPG in
+    /// mL]).
+    pub fn probe(&self) -> Result<(f64, [f64; 3])> {
         let v = &self.net.vessels[self.apw_vessel];
         let (p, _, _) = v.sample_at(self.levers[self.apw_vessel].0);
         let y = self.heart()?.state();
-        Ok((self.net.time, p / MMHG, y[StateIndex::V_LV]))
+        let w = &self.net.windkessels[self.ppg_wk];
+        Ok((self.net.time, [p / MMHG, y[StateIndex::V_LV], w.c * w.pc]))
     }
 
     /// The observables now.
@@ -505,6 +507,28 @@ impl ClosedLoop {
             p_pa: p.p_pa / MMHG,
             p_pu: p.p_pu / MMHG,
         })
+    }
+
+    /// The volumes the slow mode moves, mL: the 0D compartments ([`StateIndex::VOLUMES`]
+    /// order). (The terminal Windkessels and the 1D tree move with it too; adding the
+    /// Windkessels' C·Pc without the tree's volume made the jumps no better.)
+    pub fn slow_volumes(&self, out: &mut Vec<f64>) -> Result<()> {
+        out.clear();
+        out.extend_from_slice(&self.heart()?.volumes());
+        Ok(())
+    }
+
+    /// Moves blood between the 0D compartments by an extrapolation jump `c`
+    /// ([`Self::slow_volumes`] order; the total blood volume is unchanged, see
+    /// [`Circulation0d::apply_volume_jump`]); returns the fraction applied (0 = none).
+    pub fn apply_volume_jump(&mut self, c: &[f64]) -> Result<f64> {
+        let f = self
+            .net
+            .inlet_mut::<Circulation0d>()
+            .context("the inlet is not the 0D circulation")?
+            .apply_volume_jump(c);
+        self.exchange_pressures();
+        Ok(f)
     }
 
     /// Total blood volume, mL: 0D compartments, 1D vessels, Windkessel compliances.

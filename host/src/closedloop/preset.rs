@@ -1,22 +1,29 @@
 //! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
 //! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) at dx 0.5 cm, stop when the
-//! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS from one cycle to the
-//! next (or have stopped falling below 5× that; at most 100 cycles), then record one
-//! cycle and repeat it; `fast` approaches the periodic state on the 1 cm grid first
-//! (at 0.1 tolerances) and finishes on its own grid (at least 3 cycles there);
-//! `quick` = `fast` at dx 1 cm, 0.1 tolerances and 60 cycles, for demos and CI.
-//! Every preset starts from the same initial state (`ClosedLoop::new`).
+//! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS and the PPG by less
+//! than 0.1 % of its range from one cycle to the next (or have stopped falling below 5×
+//! that; at most 100 cycles), then record one cycle and repeat it; `fast` approaches the
+//! periodic state on the 1 cm grid first (at twice the tolerances) and finishes on its
+//! own grid (at least 3 cycles there); `quick` = `fast` at dx 1 cm, 0.1 tolerances, PPG
+//! 0.3 %, for the demo dataset and CI.
 //!
-//! What stopping at the tolerance costs (`cardiotwin bench closed-loop --candidate P
-//! --reference-cycles N`, seed 0, samples 1–19 and the baseline, against N fixed cycles
-//! of the same preset, with the per-cycle blood-volume restore): `fast` vs 120 cycles:
-//! CO ≤ 1.2 %, MAP ≤ 0.5 %, mPAP ≤ 0.9 %, SVR ≤ 1.5 %, PVR ≤ 2.5 %, LV EF ≤ 0.8 %,
-//! EDV/ESV ≤ 0.5 %; APW NRMS ≤ 3.8 %, BCG ≤ 1.0 %, PPG (a small pulsatile range on a
-//! slowly settling mean) ≤ 31 %; CVP and PCWP are near 0 mmHg in some samples, so their
-//! relative errors are meaningless there (up to 1× and 13×). `quick` vs 150 cycles: CO
-//! ≤ 3.0 %, MAP ≤ 0.7 %, SVR/PVR ≤ 3.7 %, APW NRMS ≤ 8.7 %, PPG ≤ 81 %. The worst sample
-//! is seed 0:19 (129 bpm, R2 × 1.83), whose slowest mode still decays only ≈ 0.91× per
-//! cycle at the tolerance: a tighter `tol_*` is what reduces these, at more cycles.
+//! Every preset extrapolates the loop's slowest mode away (blood moving between the
+//! systemic veins and Set B's very compliant pulmonary veins, ≈ 0.9× per cycle; vector
+//! Aitken on the cycle-mean 0D volumes, at most 4 jumps, see
+//! [`crate::circulation::extrapolate`]) and declares periodicity only once that mode is
+//! settled. Without it, stopping at a small cycle-to-cycle change left the slow mode
+//! ~10× that change away: `fast` against 150 plain cycles of itself (prior seed 2026,
+//! samples 4, 9, 18, 6, 10, 16, 19 and the baseline; `host/examples/periodic_study.rs`)
+//! had CVP off by up to 28 % and PPG NRMS up to 27 %; with the extrapolation and the
+//! PPG test, CVP ≤ 4.6 % (0.013 mmHg of 0.28) and PPG NRMS ≤ 1.0 %, at 13–87 cycles.
+//! `quick` on its slowest samples (seed 0:19, 0:27, 0:66; R2 × 1.5–1.9): PPG NRMS
+//! 86–108 % before, 2.4–4.4 % now.
+//!
+//! `paper` starts from `fast`'s periodic state, resampled onto its grid: its 30 cycles
+//! are the paper's way to reach periodic steady state (Methods), and from the default
+//! initial state they do not for long peripheral time constants — 30 plain cycles on
+//! the `fast` grid left PPG NRMS up to 5.5 % and CVP 8 % from the 150-cycle state, and
+//! 30 with extrapolation still 17 % PPG at seed 2026:6 (R2 × 1.85, C × 1.73).
 
 use crate::sim::solver::TimeStep;
 use anyhow::{Result, bail};
@@ -38,8 +45,12 @@ pub struct Preset {
     pub fixed_cycles: bool,
     /// Periodicity: RMS change of the APW between consecutive cycles, mmHg …
     pub tol_mmhg: f64,
-    /// … and of the LV volume, mL.
+    /// … and of the LV volume, mL …
     pub tol_ml: f64,
+    /// … and of the PPG, as a fraction of its range over the cycle (its mean settles
+    /// with the peripheral Windkessels, slower than APW and LV volume at high HR;
+    /// `f64::INFINITY` = not tested).
+    pub tol_ppg: f64,
     /// Record one more periodic cycle and repeat it over the 10.24 s, instead of
     /// simulating the whole record.
     pub replicate_cycle: bool,
@@ -48,6 +59,13 @@ pub struct Preset {
     /// own periodicity test (the result is this preset's periodic state; the coarse
     /// cycles only replace part of the approach).
     pub coarse_start_dx: Option<f64>,
+    /// Start from the periodic state of this preset (reached with its own start),
+    /// resampled onto this preset's grid; takes precedence over `coarse_start_dx`.
+    pub start_from: Option<&'static str>,
+    /// Extrapolate the slow volume-redistribution mode away whenever it dominates
+    /// ([`SlowModeExtrapolator`](crate::circulation::extrapolate::SlowModeExtrapolator)
+    /// on the cycle-mean 0D volumes).
+    pub extrapolate: bool,
 }
 
 impl Preset {
@@ -63,8 +81,11 @@ impl Preset {
                 fixed_cycles: true,
                 tol_mmhg: 0.0,
                 tol_ml: 0.0,
+                tol_ppg: 0.0,
                 replicate_cycle: false,
                 coarse_start_dx: None,
+                start_from: Some("fast"),
+                extrapolate: true,
             },
             "fast" => Self {
                 name: "fast",
@@ -75,20 +96,26 @@ impl Preset {
                 fixed_cycles: false,
                 tol_mmhg: 0.05,
                 tol_ml: 0.05,
+                tol_ppg: 0.001,
                 replicate_cycle: true,
                 coarse_start_dx: Some(1.0),
+                start_from: None,
+                extrapolate: true,
             },
             "quick" => Self {
                 name: "quick",
                 dx: 1.0,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
-                cycles_max: 60,
+                cycles_max: 100,
                 fixed_cycles: false,
                 tol_mmhg: 0.1,
                 tol_ml: 0.1,
+                tol_ppg: 0.003,
                 replicate_cycle: true,
                 coarse_start_dx: None,
+                start_from: None,
+                extrapolate: true,
             },
             other => bail!("unknown simulation preset '{other}' (use quick, fast or paper)"),
         })

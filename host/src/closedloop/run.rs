@@ -3,6 +3,7 @@
 
 use super::model::{ClosedLoop, Observation, Theta};
 use super::preset::Preset;
+use crate::circulation::extrapolate::{SlowMode, SlowModeExtrapolator};
 use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
 use anyhow::Result;
 use serde::Serialize;
@@ -39,8 +40,9 @@ pub struct ClosedLoopRun {
     pub coarse_cycles: usize,
     /// Whether the periodicity test passed (always true for fixed-cycle presets).
     pub converged: bool,
-    /// RMS change of the APW (mmHg) and LV volume (mL) over the last two cycles.
-    pub last_change: [f64; 2],
+    /// RMS change of the APW (mmHg) and LV volume (mL) over the last two cycles, and of
+    /// the PPG as a fraction of its range.
+    pub last_change: [f64; 3],
     /// 1D steps in all.
     pub steps: u64,
     /// Grid nodes.
@@ -53,15 +55,16 @@ pub struct ClosedLoopRun {
 /// has stopped falling at a level below 5× them: the valves' opening and closing on the
 /// variable CFL step leave a small non-periodic floor (~0.03 mmHg) that more cycles do
 /// not remove, so waiting for it is wasted time, not accuracy.
-fn periodic(history: &[[f64; 2]], preset: &Preset) -> bool {
-    let Some(&[a, v]) = history.last() else {
+fn periodic(history: &[[f64; 3]], preset: &Preset) -> bool {
+    let Some(last) = history.last() else {
         return false;
     };
-    if a < preset.tol_mmhg && v < preset.tol_ml {
+    let tol = [preset.tol_mmhg, preset.tol_ml, preset.tol_ppg];
+    if last.iter().zip(tol).all(|(c, t)| *c < t) {
         return true;
     }
     const WINDOW: usize = 5;
-    if history.len() < 12 || a >= 5.0 * preset.tol_mmhg || v >= 5.0 * preset.tol_ml {
+    if history.len() < 12 || last.iter().zip(tol).any(|(c, t)| *c >= 5.0 * t) {
         return false;
     }
     let recent = &history[history.len() - WINDOW..];
@@ -71,11 +74,52 @@ fn periodic(history: &[[f64; 2]], preset: &Preset) -> bool {
         });
         hi <= 1.1 * lo
     };
-    flat(0) && flat(1)
+    (0..3).all(|k| tol[k] == f64::INFINITY || flat(k))
 }
 
 fn rms(a: &[f64], b: &[f64]) -> f64 {
     (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len().max(1) as f64).sqrt()
+}
+
+/// With extrapolation, the slow mode counts as settled when no 0D compartment is
+/// predicted to move by more than this many times the preset's LV-volume tolerance.
+const JUMP_MIN_PER_TOL: f64 = 10.0;
+
+/// Jumps per approach at most: where the slow mode is not confined to the 0D
+/// compartments (long peripheral time constants at high R2), the jumps stop helping and
+/// plain cycles finish the approach.
+const MAX_JUMPS: usize = 4;
+
+/// Cycles without jumps at the end of a fixed-cycle run.
+const QUIET_CYCLES: usize = 6;
+
+/// Time-weighted mean of the slow volumes ([`ClosedLoop::slow_volumes`]) over one cycle.
+#[derive(Default)]
+struct VolumeMean {
+    sum: Vec<f64>,
+    now: Vec<f64>,
+    time: f64,
+}
+
+impl VolumeMean {
+    fn add(&mut self, m: &ClosedLoop, dt: f64) -> Result<()> {
+        m.slow_volumes(&mut self.now)?;
+        self.sum.resize(self.now.len(), 0.0);
+        for (a, v) in self.sum.iter_mut().zip(&self.now) {
+            *a += v * dt;
+        }
+        self.time += dt;
+        Ok(())
+    }
+
+    /// The mean so far, and a fresh start.
+    fn take(&mut self) -> Vec<f64> {
+        let t = self.time.max(f64::MIN_POSITIVE);
+        let mean = self.sum.iter().map(|a| a / t).collect();
+        self.sum.iter_mut().for_each(|a| *a = 0.0);
+        self.time = 0.0;
+        mean
+    }
 }
 
 /// How the approach to the periodic state ended.
@@ -83,7 +127,7 @@ struct Approach {
     /// Cycles simulated in all (the clock is at the end of the last one).
     cycles: usize,
     converged: bool,
-    last_change: [f64; 2],
+    last_change: [f64; 3],
 }
 
 /// Runs whole cycles from cycle `first` (the model's clock at its start) until the
@@ -97,22 +141,29 @@ fn approach(
 ) -> Result<Approach> {
     let rr = m.rr();
     // Phase-sampled APW and LV volume of the previous and current cycle.
-    let mut prev: Option<(Vec<f64>, Vec<f64>)> = None;
+    let mut prev: Option<[Vec<f64>; 3]> = None;
     let mut cycles = first;
     let mut converged = false;
-    let mut last_change = [f64::NAN; 2];
-    let mut history: Vec<[f64; 2]> = Vec::new();
+    let mut last_change = [f64::NAN; 3];
+    let mut history: Vec<[f64; 3]> = Vec::new();
+    let mut extrapolator = preset.extrapolate.then(SlowModeExtrapolator::default);
+    // Time-integrated slow volumes over the current cycle (the extrapolator's samples:
+    // cycle means carry no jitter from where the last step meets the cycle end).
+    let mut volumes = VolumeMean::default();
+    // Cycles whose comparison counts: both after the last jump.
+    let mut compared = 0usize;
     while cycles < first + preset.cycles_max {
         let start = cycles as f64 * rr;
-        let (mut apw, mut vlv) = (Vec::with_capacity(PHASES), Vec::with_capacity(PHASES));
+        let mut probes: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(PHASES));
         // Probes interpolated to exact phase times, so the variable CFL step adds no
         // jitter to the cycle-to-cycle comparison.
         let mut before = m.probe()?;
-        while apw.len() < PHASES {
-            let target = start + rr * apw.len() as f64 / PHASES as f64;
+        while probes[0].len() < PHASES {
+            let target = start + rr * probes[0].len() as f64 / PHASES as f64;
             while m.time() < target {
                 before = m.probe()?;
-                m.step()?;
+                let dt = m.step()?;
+                volumes.add(m, dt)?;
             }
             let after = m.probe()?;
             let w = if after.0 > before.0 {
@@ -120,24 +171,71 @@ fn approach(
             } else {
                 1.0
             };
-            apw.push(before.1 + w * (after.1 - before.1));
-            vlv.push(before.2 + w * (after.2 - before.2));
+            for (k, p) in probes.iter_mut().enumerate() {
+                p.push(before.1[k] + w * (after.1[k] - before.1[k]));
+            }
         }
         while m.time() < start + rr {
-            m.step()?;
+            let dt = m.step()?;
+            volumes.add(m, dt)?;
         }
         m.restore_blood_volume()?;
         cycles += 1;
-        if let Some((pa, pv)) = &prev {
-            last_change = [rms(&apw, pa), rms(&vlv, pv)];
+        if let Some(pp) = &prev {
+            let range = |v: &[f64]| {
+                let (lo, hi) = v
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+                        (l.min(*x), h.max(*x))
+                    });
+                (hi - lo).max(f64::MIN_POSITIVE)
+            };
+            last_change = [
+                rms(&probes[0], &pp[0]),
+                rms(&probes[1], &pp[1]),
+                rms(&probes[2], &pp[2]) / range(&probes[2]),
+            ];
+            compared += 1;
         }
         progress(cycles, last_change[0]);
         history.push(last_change);
-        if !preset.fixed_cycles && cycles - first >= cycles_min && periodic(&history, preset) {
+        prev = Some(probes);
+        // The slow mode first: a jump starts a new approach (compare only cycles after
+        // it), and periodicity is declared only once it is settled — a small
+        // cycle-to-cycle change alone can hide a slow mode still ~10× that far away.
+        let mean = volumes.take();
+        // A fixed-cycle run stops jumping for its last cycles, so that what the jump
+        // excites has died out before the record.
+        let quiet = preset.fixed_cycles && cycles + QUIET_CYCLES >= first + preset.cycles_max;
+        let spent = extrapolator.as_ref().is_some_and(|e| e.jumps >= MAX_JUMPS);
+        let slow_settled = match extrapolator.as_mut() {
+            None => true,
+            Some(_) if quiet || spent => true,
+            Some(e) => match e.observe(&mean, JUMP_MIN_PER_TOL * preset.tol_ml) {
+                SlowMode::Jump(c) => {
+                    if m.apply_volume_jump(&c)? > 0.0 {
+                        prev = None;
+                        history.clear();
+                        compared = 0;
+                        last_change = [f64::NAN; 3];
+                    } else {
+                        e.reset();
+                    }
+                    false
+                }
+                SlowMode::Unknown => false,
+                SlowMode::Settled => true,
+            },
+        };
+        if !preset.fixed_cycles
+            && slow_settled
+            && cycles - first >= cycles_min
+            && compared >= 2
+            && periodic(&history, preset)
+        {
             converged = true;
             break;
         }
-        prev = Some((apw, vlv));
     }
     Ok(Approach {
         cycles,
@@ -146,24 +244,36 @@ fn approach(
     })
 }
 
-/// The coarse start of a preset with `coarse_start_dx`: the same θ on the coarse grid,
-/// run to periodicity at twice the tolerances. `None` when it fails or does not
-/// converge (the fine model then starts from the usual initial state).
+/// The start of a preset with `start_from` (that preset's periodic state, reached its
+/// own way) or `coarse_start_dx` (the same θ on the coarse grid, run to periodicity at
+/// twice the tolerances). `None` when it fails or does not converge (the model then
+/// starts from the usual initial state).
 fn coarse_start(
     theta: &Theta,
     preset: &Preset,
     progress: &mut impl FnMut(usize, f64),
 ) -> Option<(ClosedLoop, usize)> {
-    let dx = preset.coarse_start_dx?;
-    let coarse = Preset {
-        dx,
-        tol_mmhg: 2.0 * preset.tol_mmhg,
-        tol_ml: 2.0 * preset.tol_ml,
-        coarse_start_dx: None,
-        ..*preset
+    let start = match (preset.start_from, preset.coarse_start_dx) {
+        (Some(name), _) => Preset::named(name).ok()?,
+        (None, Some(dx)) => Preset {
+            dx,
+            tol_mmhg: 2.0 * preset.tol_mmhg,
+            tol_ppg: 2.0 * preset.tol_ppg,
+            tol_ml: 2.0 * preset.tol_ml,
+            coarse_start_dx: None,
+            ..*preset
+        },
+        (None, None) => return None,
     };
-    let mut m = ClosedLoop::new(theta, &coarse).ok()?;
-    let a = approach(&mut m, &coarse, 0, coarse.cycles_min, progress).ok()?;
+    let mut m = ClosedLoop::new(theta, &start).ok()?;
+    let (first, cycles_min) = match coarse_start(theta, &start, progress) {
+        Some((c, n)) => {
+            m.adopt_state(&c).ok()?;
+            (n, FINE_CYCLES_MIN)
+        }
+        None => (0, start.cycles_min),
+    };
+    let a = approach(&mut m, &start, first, cycles_min, progress).ok()?;
     a.converged.then_some((m, a.cycles))
 }
 

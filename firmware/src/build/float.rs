@@ -102,6 +102,36 @@ pub(crate) fn feature_order(model: &FloatModel) -> Result<Vec<usize>, BuildError
     Ok(order)
 }
 
+/// The concatenated f32 CNN features of one observation in the float model's own
+/// layout (`[channel][time]` per signal, model order): the columns of
+/// `FloatModel::projection`, or of every MADE's context layer when there is none.
+/// Host-side (export) helper, e.g. for data-aware factorisations of the context map.
+pub fn float_features(model: &FloatModel, windows: &[&[f32]]) -> Result<Vec<f32>, BuildError> {
+    if windows.len() != model.cnns.len() {
+        return Err(BuildError::Infer(crate::InferError::WrongSignalCount {
+            expected: model.cnns.len(),
+            got: windows.len(),
+        }));
+    }
+    let order = feature_order(model)?;
+    let mut feats = Vec::with_capacity(order.len());
+    for (signal, (cnn, w)) in model.cnns.iter().zip(windows).enumerate() {
+        if w.len() != WINDOW_LEN {
+            return Err(BuildError::Infer(crate::InferError::WrongWindowLength {
+                signal,
+                expected: WINDOW_LEN,
+                got: w.len(),
+            }));
+        }
+        feats.extend(cnn_forward(cnn, w, &mut |_, _| {}));
+    }
+    let mut host = vec![0.0f32; order.len()];
+    for (f, &h) in order.iter().enumerate() {
+        host[h] = feats[f];
+    }
+    Ok(host)
+}
+
 /// A dense layer with its columns in firmware feature order.
 pub(crate) fn permute_columns(d: &FloatDense, order: &[usize]) -> Vec<Vec<f32>> {
     (0..d.d_out)

@@ -17,7 +17,7 @@ use alloc::string::String;
 use alloc::vec::Vec;
 use cardiotwin_shared::{SignalConfig, SignalKind};
 
-pub use float::float_posterior;
+pub use float::{float_features, float_posterior};
 pub use quant::quantize;
 
 /// One convolution (no padding), ReLU after it.

@@ -3,6 +3,7 @@
 
 use super::calibrate::CalibrationInfo;
 use super::fidelity::Fidelity;
+use super::lowrank::LowRank;
 use crate::npe::ParamCounts;
 use crate::npe::train::DatasetRef;
 use anyhow::{Context, Result};
@@ -74,6 +75,9 @@ pub struct ModelCard {
     pub quantisation: serde_json::Value,
     /// Calibration set.
     pub calibration: CalibrationInfo,
+    /// The low-rank factorisation of the context map (`--context-rank`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub low_rank: Option<LowRank>,
     /// Float vs quantised on the held-out test set.
     pub fidelity: Fidelity,
     /// Wall seconds of the export (conversion, calibration, quantisation, fidelity).

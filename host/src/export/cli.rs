@@ -3,6 +3,7 @@
 use super::calibrate::{calibration_set, model_kinds};
 use super::card::{BiomarkerEntry, CARD_FORMAT, CARD_VERSION, ModelCard, Sizes, card_path};
 use super::convert::float_model;
+use super::lowrank;
 use super::fidelity::{self, CompareInfo, Draws, Fidelity, case_seed, samples_from_draws};
 use crate::eval::evaluate::{read_run_info, run_dataset};
 use crate::npe::cli::model_dir;
@@ -62,6 +63,14 @@ pub struct ExportArgs {
     /// flow variables, hidden units and projection (default: the firmware's).
     #[arg(long)]
     pub int16_headroom: Option<f32>,
+    /// Replace the flow's full-width context map by a rank-R factorisation fitted to
+    /// the calibration features (a projection of R outputs, R-wide MADE context
+    /// layers; see `export::lowrank`). For models without a context projection (the
+    /// `paper` configuration); R ≤ the firmware's MAX_CONTEXT (256) and ≤ the
+    /// feature width. The fidelity table then compares against the original f32
+    /// model.
+    #[arg(long)]
+    pub context_rank: Option<usize>,
     /// Skip the Monte-Carlo noise floor (the f32 posterior drawn again with other
     /// seeds; costs one more f32 pass).
     #[arg(long)]
@@ -100,6 +109,8 @@ pub struct ExportOptions {
     pub dataset: Option<PathBuf>,
     /// Quantisation options.
     pub quantize: QuantizeOptions,
+    /// Low-rank factorisation of the context map at this rank.
+    pub context_rank: Option<usize>,
     /// Also draw the f32 posterior with other seeds (the Monte-Carlo noise floor).
     pub noise_floor: bool,
     /// Output `.ctm`.
@@ -131,6 +142,7 @@ impl ExportArgs {
                 }
                 q
             },
+            context_rank: self.context_rank,
             noise_floor: !self.no_noise_floor,
             out: self.out.clone(),
             progress: !self.quiet,
@@ -163,6 +175,9 @@ impl ExportArgs {
         }
         if let Some(h) = self.int16_headroom {
             s.push_str(&format!(" --int16-headroom {h}"));
+        }
+        if let Some(r) = self.context_rank {
+            s.push_str(&format!(" --context-rank {r}"));
         }
         s.push_str(&format!(" --out {}", self.out.display()));
         s
@@ -295,6 +310,18 @@ pub fn quant_draws(
         .collect()
 }
 
+/// The f32 CNN features (`build::float_features`) of calibration cases
+/// `[case][signal][window]`.
+fn features_of(fm: &FloatModel, windows: &[Vec<Vec<f32>>]) -> Result<Vec<Vec<f32>>> {
+    windows
+        .par_iter()
+        .map(|case| {
+            let w: Vec<&[f32]> = case.iter().map(|v| v.as_slice()).collect();
+            build::float_features(fm, &w).map_err(|e| anyhow::anyhow!("f32 features: {e}"))
+        })
+        .collect()
+}
+
 /// Bytes of the weights and biases as the `.ctm` stores them: int8 weights (MADE
 /// layers as their unmasked prefix rows only), int32 biases.
 pub fn stored_weight_bytes(model: &cardiotwin_firmware::Model<'_>) -> usize {
@@ -377,7 +404,22 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         opts.calibration_n,
         opts.calibration_seed,
     )?;
-    let ctm = build::quantize(&fm, &cal.calibration, &opts.quantize)
+    // The model that is quantised: the trained one, or its low-rank factorisation.
+    let factor = match opts.context_rank {
+        Some(rank) => {
+            let feats = features_of(&fm, &cal.calibration.windows)?;
+            let f = lowrank::factorise(&fm, &feats, rank)
+                .with_context(|| format!("factorising the context map of {}", dir.display()))?;
+            eprintln!(
+                "export: context map factorised at rank {rank}: {:.4} of the calibration variance of the context terms kept",
+                f.info.retained
+            );
+            Some(f)
+        }
+        None => None,
+    };
+    let fm_q = factor.as_ref().map_or(&fm, |f| &f.model);
+    let ctm = build::quantize(fm_q, &cal.calibration, &opts.quantize)
         .map_err(|e| anyhow::anyhow!("quantising {}: {e}", dir.display()))?;
     let loaded = cardiotwin_firmware::load(&ctm).map_err(|e| {
         anyhow::anyhow!("the exported model of {} does not load: {e}", dir.display())
@@ -404,6 +446,26 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let rows: Vec<usize> = (0..records.len()).collect();
     let offset = meta.eval_offset.min(records.max_offset);
     let obs = post.observations(&records, &rows, offset)?;
+    let low_rank = match factor {
+        Some(f) => {
+            let held: Vec<Vec<&[f32]>> = (0..obs.n).map(|i| case_windows(&obs, i)).collect();
+            let feats = held
+                .par_iter()
+                .map(|w| build::float_features(&fm, w).map_err(|e| anyhow::anyhow!("{e}")))
+                .collect::<Result<Vec<_>>>()?;
+            let mut info = f.info.clone();
+            info.held_out_retained = Some(f.retained_on(&feats)?);
+            info.held_out_cases = feats.len();
+            info.held_out_subset = "test (the fidelity windows)".into();
+            eprintln!(
+                "export: on the {} test windows the rank keeps {:.4} of the context-term variance",
+                feats.len(),
+                info.held_out_retained.unwrap_or(f64::NAN)
+            );
+            Some(info)
+        }
+        None => None,
+    };
     let d = post.dim();
     let t0 = Instant::now();
     let bar = progress_bar(obs.n as u64, opts.progress, "f32 reference");
@@ -452,7 +514,10 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             units: post.biomarker_units(),
             truth: &records.biomarkers,
             reference: "f32 reference (cardiotwin_firmware::build::float_posterior on the exact converted weights)".into(),
-            quantised: "quantised model (int8 weights; int16 CNN and flow activations) through the firmware library on the host (load + Model::posterior)".into(),
+            quantised: match &low_rank {
+                None => "quantised model (int8 weights; int16 CNN and flow activations) through the firmware library on the host (load + Model::posterior)".into(),
+                Some(l) => format!("quantised rank-{} factorisation of the context map (int8 weights; int16 CNN and flow activations) through the firmware library on the host (load + Model::posterior)", l.rank),
+            },
             seed: opts.sample_seed,
             offset,
             seconds: [t_float, t_quant, t_reseeded],
@@ -499,6 +564,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         },
         quantisation: serde_json::to_value(&opts.quantize)?,
         calibration: cal.info,
+        low_rank,
         fidelity: fid,
         export_seconds: started.elapsed().as_secs_f64(),
         command: String::new(),

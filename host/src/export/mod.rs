@@ -17,12 +17,17 @@
 //!    and R² of the mode, their differences and the tolerances.
 //! 5. [`card`]: the model card JSON written beside the `.ctm`.
 //! 6. [`cli`]: the command.
+//!
+//! With `--context-rank R`, [`lowrank`] first replaces a full-width context map by a
+//! rank-R factorisation fitted to the calibration features (steps 3–5 then run on
+//! it; the fidelity reference stays the original f32 model).
 
 pub mod calibrate;
 pub mod card;
 pub mod cli;
 pub mod convert;
 pub mod fidelity;
+pub mod lowrank;
 
 pub use card::ModelCard;
 pub use cli::{ExportArgs, ExportOptions, export_model};

@@ -419,6 +419,7 @@ fn export_stage(
             max_test: None,
             dataset: None,
             quantize: cardiotwin_firmware::build::QuantizeOptions::default(),
+            context_rank: None,
             noise_floor: true,
             out: ctm.clone(),
             progress: !quiet,

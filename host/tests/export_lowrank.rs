@@ -78,7 +78,7 @@ fn at_the_features_rank_the_context_terms_are_reproduced_and_all_variance_kept()
     let p = fm.flow.transforms[0].context.d_in;
     let k = 6;
     let feats = subspace_features(p, k, 200, 1);
-    let fac = factorise(&fm, &feats, k).expect("factorise");
+    let fac = factorise(&fm, &feats, k, 1.0).expect("factorise");
     assert_eq!(fac.info.rank, k);
     assert_eq!(fac.info.features, p);
     assert!(
@@ -129,8 +129,8 @@ fn below_the_features_rank_the_error_is_the_dropped_eigenvalues() {
     let fm = synthetic::model(&spec_without_projection(), 12);
     let p = fm.flow.transforms[0].context.d_in;
     let feats = subspace_features(p, 6, 300, 2);
-    for r in [1, 3, 5] {
-        let fac = factorise(&fm, &feats, r).expect("factorise");
+    for (r, beta) in [(1, 1.0), (3, 0.0), (5, 0.5)] {
+        let fac = factorise(&fm, &feats, r, beta).expect("factorise");
         let dropped = fac.info.total_variance - fac.info.eigenvalues.iter().sum::<f64>();
         assert!(dropped > 0.0);
         let mut sq = 0.0f64;
@@ -170,7 +170,7 @@ fn the_factorised_model_quantises_and_loads_through_the_projection_slot() {
         })
         .collect();
     assert_eq!(feats[0].len(), fm.flow.transforms[0].context.d_in);
-    let fac = factorise(&fm, &feats, 8).expect("factorise");
+    let fac = factorise(&fm, &feats, 8, 0.0).expect("factorise");
     assert!(fac.info.retained > 0.0 && fac.info.retained < 1.0);
     let ctm = build::quantize(&fac.model, &cal, &QuantizeOptions::default()).expect("quantize");
     let model = cardiotwin_firmware::load(&ctm).expect("load");
@@ -187,20 +187,23 @@ fn the_factorised_model_quantises_and_loads_through_the_projection_slot() {
 fn unsuitable_models_and_ranks_are_named_errors() {
     let with_proj = synthetic::model(&SyntheticSpec::small(), 14);
     let pw = with_proj.projection.as_ref().unwrap().d_in;
-    let e = factorise(&with_proj, &subspace_features(pw, 4, 50, 4), 2).unwrap_err();
+    let e = factorise(&with_proj, &subspace_features(pw, 4, 50, 4), 2, 0.0).unwrap_err();
     assert!(e.to_string().contains("already has a context projection"), "{e}");
 
     let fm = synthetic::model(&spec_without_projection(), 15);
     let p = fm.flow.transforms[0].context.d_in;
     let feats = subspace_features(p, 6, 100, 5);
-    let e = factorise(&fm, &feats, 0).unwrap_err();
+    let e = factorise(&fm, &feats, 0, 0.0).unwrap_err();
     assert!(e.to_string().contains("at least 1"), "{e}");
-    let e = factorise(&fm, &feats, 257).unwrap_err();
+    let e = factorise(&fm, &feats, 257, 0.0).unwrap_err();
     assert!(e.to_string().contains("MAX_CONTEXT"), "{e}");
-    let e = factorise(&fm, &feats, 7).unwrap_err();
+    let e = factorise(&fm, &feats, 7, 0.0).unwrap_err();
     assert!(e.to_string().contains("rank of the calibration"), "{e}");
-    let e = factorise(&fm, &feats[..1], 1).unwrap_err();
+    let e = factorise(&fm, &feats[..1], 1, 0.0)
+        .unwrap_err();
     assert!(e.to_string().contains("at least 2"), "{e}");
+    let e = factorise(&fm, &feats, 2, 1.5).unwrap_err();
+    assert!(e.to_string().contains("within 0..=1"), "{e}");
 
     let narrow = synthetic::model(
         &SyntheticSpec {
@@ -215,6 +218,6 @@ fn unsuitable_models_and_ranks_are_named_errors() {
     );
     let pn = narrow.flow.transforms[0].context.d_in;
     assert!(pn < 256, "{pn}");
-    let e = factorise(&narrow, &subspace_features(pn, 4, 50, 6), pn + 1).unwrap_err();
+    let e = factorise(&narrow, &subspace_features(pn, 4, 50, 6), pn + 1, 0.0).unwrap_err();
     assert!(e.to_string().contains("feature width"), "{e}");
 }

@@ -71,6 +71,12 @@ pub struct ExportArgs {
     /// model.
     #[arg(long)]
     pub context_rank: Option<usize>,
+    /// With --context-rank: how the eigenvalues λ of the factorisation are split
+    /// between the projection B and the MADE context weights A (B = diag(λ^{−β/2})
+    /// U_rᵀY, A = U_r diag(λ^{β/2})): 1 = unit-variance projection outputs, 0 = an
+    /// orthonormal A (best for A's per-row int8 scales; see `export::lowrank`).
+    #[arg(long, default_value_t = 0.0)]
+    pub context_balance: f64,
     /// Skip the Monte-Carlo noise floor (the f32 posterior drawn again with other
     /// seeds; costs one more f32 pass).
     #[arg(long)]
@@ -111,6 +117,8 @@ pub struct ExportOptions {
     pub quantize: QuantizeOptions,
     /// Low-rank factorisation of the context map at this rank.
     pub context_rank: Option<usize>,
+    /// Its eigenvalue split β.
+    pub context_balance: f64,
     /// Also draw the f32 posterior with other seeds (the Monte-Carlo noise floor).
     pub noise_floor: bool,
     /// Output `.ctm`.
@@ -143,6 +151,7 @@ impl ExportArgs {
                 q
             },
             context_rank: self.context_rank,
+            context_balance: self.context_balance,
             noise_floor: !self.no_noise_floor,
             out: self.out.clone(),
             progress: !self.quiet,
@@ -177,7 +186,10 @@ impl ExportArgs {
             s.push_str(&format!(" --int16-headroom {h}"));
         }
         if let Some(r) = self.context_rank {
-            s.push_str(&format!(" --context-rank {r}"));
+            s.push_str(&format!(
+                " --context-rank {r} --context-balance {}",
+                self.context_balance
+            ));
         }
         s.push_str(&format!(" --out {}", self.out.display()));
         s
@@ -210,6 +222,19 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&card)?);
     } else {
         print!("{}", fidelity::table(&card.fidelity));
+        if let Some(l) = &card.low_rank {
+            println!(
+                "context map at rank {}: {:.6} of the calibration variance of the context terms kept ({:.6} on {} held-out windows)",
+                l.rank,
+                l.retained,
+                l.held_out_retained.unwrap_or(f64::NAN),
+                l.held_out_cases
+            );
+            if let Some(f) = &l.float_fidelity {
+                println!("the factorisation alone (no quantisation):");
+                print!("{}", fidelity::table(f));
+            }
+        }
         println!(
             "model: {} ({} bytes, {} weight bytes), card: {}, {:.1} s",
             opts.out.display(),
@@ -408,7 +433,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let factor = match opts.context_rank {
         Some(rank) => {
             let feats = features_of(&fm, &cal.calibration.windows)?;
-            let f = lowrank::factorise(&fm, &feats, rank)
+            let f = lowrank::factorise(&fm, &feats, rank, opts.context_balance)
                 .with_context(|| format!("factorising the context map of {}", dir.display()))?;
             eprintln!(
                 "export: context map factorised at rank {rank}: {:.4} of the calibration variance of the context terms kept",
@@ -446,7 +471,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let rows: Vec<usize> = (0..records.len()).collect();
     let offset = meta.eval_offset.min(records.max_offset);
     let obs = post.observations(&records, &rows, offset)?;
-    let low_rank = match factor {
+    let mut low_rank = match &factor {
         Some(f) => {
             let held: Vec<Vec<&[f32]>> = (0..obs.n).map(|i| case_windows(&obs, i)).collect();
             let feats = held
@@ -523,6 +548,38 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             seconds: [t_float, t_quant, t_reseeded],
         },
     )?;
+
+    // The factorisation alone: its f32 model against the original f32 model (same
+    // draws), which splits the error of the table above into factorisation and
+    // quantisation.
+    if let (Some(f), Some(info)) = (&factor, low_rank.as_mut()) {
+        let t3 = Instant::now();
+        let bar = progress_bar(obs.n as u64, opts.progress, "f32 factorised");
+        let lr = samples_from_draws(
+            float_draws(&f.model, &obs, opts.samples, opts.sample_seed, &bar)?,
+            opts.samples,
+            d,
+        )?;
+        bar.finish_and_clear();
+        info.float_fidelity = Some(fidelity::compare(
+            &float,
+            &lr,
+            None,
+            &CompareInfo {
+                names: post.biomarker_names(),
+                units: post.biomarker_units(),
+                truth: &records.biomarkers,
+                reference: "f32 reference (the original converted weights)".into(),
+                quantised: format!(
+                    "f32 rank-{} factorisation of the context map (build::float_posterior), not quantised",
+                    info.rank
+                ),
+                seed: opts.sample_seed,
+                offset,
+                seconds: [t_float, t3.elapsed().as_secs_f64(), 0.0],
+            },
+        )?);
+    }
 
     super::card::write_atomic(&opts.out, &ctm)?;
     let inputs = post.signal_configs()?;

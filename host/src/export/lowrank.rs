@@ -14,11 +14,20 @@
 //! best rank-r approximation of `Y (f − μ)` in mean squared error over the calibration
 //! set is `U_r U_rᵀ Y (f − μ)`; it is written as `A z` with
 //!
-//! - `z = B (f − μ)`, `B = diag(1/√λ) U_rᵀ Y` (`r × p`): the projection, weight `B`,
-//!   bias `−B μ`. Each z component has unit variance over the calibration set, which
-//!   suits the per-tensor int16 scale of the projection output;
-//! - `A = U_r diag(√λ)` (`m × r`): transform k's new context weights are its H₁ rows of
-//!   A, and its context bias becomes `b_k + W_k μ` (exact).
+//! - `z = B (f − μ)`, `B = diag(λ^{−β/2}) U_rᵀ Y` (`r × p`): the projection, weight
+//!   `B`, bias `−B μ`;
+//! - `A = U_r diag(λ^{β/2})` (`m × r`): transform k's new context weights are its H₁
+//!   rows of A, and its context bias becomes `b_k + W_k μ` (exact).
+//!
+//! `A B = U_r U_rᵀ Y` for every split β (`--context-balance`). β = 1 makes every z
+//! component unit-variance over the calibration set, which looks natural for the
+//! per-tensor int16 scale of the projection output, but it puts the eigenvalue spread
+//! (√λ₁/√λ_r is ~700 on the paper model) into the rows of A, whose int8 scale is per
+//! row: the small components of a row round to a few levels or to zero, so the tail
+//! directions are lost again and the error stops falling with the rank (measured: the
+//! same per-draw error at rank 64 and 128). β = 0 (the default) keeps A orthonormal
+//! (entries of one magnitude, int8-friendly) and gives z the variances λ; int16 has
+//! the resolution for that spread (see `firmware/README.md` for the measurements).
 //!
 //! Over the calibration set the mean squared error of the stacked context terms is the
 //! sum of the dropped eigenvalues, and the rank keeps the fraction
@@ -28,6 +37,7 @@
 //! result approximates the trained model; the exporter's fidelity table (quantised
 //! factorised model against the *original* f32 model) is the judge.
 
+use super::fidelity::Fidelity;
 use anyhow::{Result, bail};
 use cardiotwin_firmware::build::{FloatDense, FloatModel};
 use cardiotwin_firmware::limits::MAX_CONTEXT;
@@ -43,6 +53,8 @@ pub const RELATIVE_EIGEN_FLOOR: f64 = 1e-9;
 pub struct LowRank {
     /// Rank r: outputs of the new projection.
     pub rank: usize,
+    /// Eigenvalue split β (`B = diag(λ^{−β/2}) U_rᵀ Y`, `A = U_r diag(λ^{β/2})`).
+    pub balance: f64,
     /// Feature width p (inputs of the projection).
     pub features: usize,
     /// Stacked context rows m = Σ H₁.
@@ -63,6 +75,10 @@ pub struct LowRank {
     pub total_variance: f64,
     /// The kept eigenvalues λ₁ … λ_r.
     pub eigenvalues: Vec<f64>,
+    /// The factorised f32 model against the original f32 model on the fidelity test
+    /// set (same draws; no quantisation): the factorisation's share of the error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub float_fidelity: Option<Fidelity>,
 }
 
 /// The factorised float model and what measures it.
@@ -79,8 +95,19 @@ pub struct Factorisation {
 
 /// Factorises the context map of `fm` (which must have no projection) at rank `rank`
 /// from the float CNN `features` of calibration windows (each `p` long, the float
-/// model's layout, as `build::float_features` gives them). See the module docs.
-pub fn factorise(fm: &FloatModel, features: &[Vec<f32>], rank: usize) -> Result<Factorisation> {
+/// model's layout, as `build::float_features` gives them), with the eigenvalue split
+/// `balance` = β ∈ [0, 1]: `B = diag(λ^{−β/2}) U_rᵀ Y`, `A = U_r diag(λ^{β/2})`.
+/// β = 1 gives unit-variance projection outputs; β = 0 an orthonormal A. See the
+/// module docs.
+pub fn factorise(
+    fm: &FloatModel,
+    features: &[Vec<f32>],
+    rank: usize,
+    balance: f64,
+) -> Result<Factorisation> {
+    if !(0.0..=1.0).contains(&balance) {
+        bail!("--context-balance {balance} must be within 0..=1");
+    }
     if fm.projection.is_some() {
         bail!(
             "--context-rank: the model already has a context projection ({} → {}); the factorisation replaces a model's full-width context map and needs a model without one",
@@ -167,14 +194,13 @@ pub fn factorise(fm: &FloatModel, features: &[Vec<f32>], rank: usize) -> Result<
     }
     let kept = &lambdas[..rank];
     let u_r = DMatrix::<f64>::from_fn(m, rank, |i, j| eig.eigenvectors[(i, order[j])]);
-    // B = diag(1/√λ) U_rᵀ Y, A = U_r diag(√λ).
+    // B = diag(λ^{−β/2}) U_rᵀ Y, A = U_r diag(λ^{β/2}).
     let mut b = u_r.transpose() * &y;
-    for (j, &l) in kept.iter().enumerate() {
-        b.row_mut(j).scale_mut(1.0 / l.sqrt());
-    }
     let mut a = u_r.clone();
     for (j, &l) in kept.iter().enumerate() {
-        a.column_mut(j).scale_mut(l.sqrt());
+        let s = l.powf(0.5 * balance);
+        b.row_mut(j).scale_mut(1.0 / s);
+        a.column_mut(j).scale_mut(s);
     }
     let b_mu = &b * &mu;
     let y_mu = &y * &mu;
@@ -208,6 +234,7 @@ pub fn factorise(fm: &FloatModel, features: &[Vec<f32>], rank: usize) -> Result<
     }
     let info = LowRank {
         rank,
+        balance,
         features: p,
         context_rows: m,
         calibration_cases: n,
@@ -217,6 +244,7 @@ pub fn factorise(fm: &FloatModel, features: &[Vec<f32>], rank: usize) -> Result<
         held_out_subset: String::new(),
         total_variance: total,
         eigenvalues: kept.to_vec(),
+        float_fidelity: None,
     };
     Ok(Factorisation {
         model,

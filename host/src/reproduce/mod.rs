@@ -420,6 +420,7 @@ fn export_stage(
             dataset: None,
             quantize: cardiotwin_firmware::build::QuantizeOptions::default(),
             context_rank: None,
+            context_balance: 0.0,
             noise_floor: true,
             out: ctm.clone(),
             progress: !quiet,

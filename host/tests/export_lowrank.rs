@@ -137,7 +137,11 @@ fn below_the_features_rank_the_error_is_the_dropped_eigenvalues() {
         for f in &feats {
             let (a, _) = context_terms(&fm, f);
             let (b, _) = context_terms(&fac.model, f);
-            sq += a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>();
+            sq += a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>();
         }
         let mse = sq / feats.len() as f64;
         assert!(
@@ -177,7 +181,12 @@ fn the_factorised_model_quantises_and_loads_through_the_projection_slot() {
     let proj = model.payload().projection.as_ref().expect("projection");
     assert_eq!(proj.weight.bytes().len(), 8 * feats[0].len());
     let plain = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
-    assert!(ctm.len() < plain.len(), "{} vs {} bytes", ctm.len(), plain.len());
+    assert!(
+        ctm.len() < plain.len(),
+        "{} vs {} bytes",
+        ctm.len(),
+        plain.len()
+    );
     let w: Vec<&[f32]> = cal.windows[0].iter().map(|v| v.as_slice()).collect();
     let (s, _) = build::float_posterior(&fac.model, &w, 4, 1).expect("f32 posterior");
     assert!(s.iter().all(|v| v.is_finite()));
@@ -188,7 +197,10 @@ fn unsuitable_models_and_ranks_are_named_errors() {
     let with_proj = synthetic::model(&SyntheticSpec::small(), 14);
     let pw = with_proj.projection.as_ref().unwrap().d_in;
     let e = factorise(&with_proj, &subspace_features(pw, 4, 50, 4), 2, 0.0).unwrap_err();
-    assert!(e.to_string().contains("already has a context projection"), "{e}");
+    assert!(
+        e.to_string().contains("already has a context projection"),
+        "{e}"
+    );
 
     let fm = synthetic::model(&spec_without_projection(), 15);
     let p = fm.flow.transforms[0].context.d_in;
@@ -199,8 +211,7 @@ fn unsuitable_models_and_ranks_are_named_errors() {
     assert!(e.to_string().contains("MAX_CONTEXT"), "{e}");
     let e = factorise(&fm, &feats, 7, 0.0).unwrap_err();
     assert!(e.to_string().contains("rank of the calibration"), "{e}");
-    let e = factorise(&fm, &feats[..1], 1, 0.0)
-        .unwrap_err();
+    let e = factorise(&fm, &feats[..1], 1, 0.0).unwrap_err();
     assert!(e.to_string().contains("at least 2"), "{e}");
     let e = factorise(&fm, &feats, 2, 1.5).unwrap_err();
     assert!(e.to_string().contains("within 0..=1"), "{e}");

@@ -3,8 +3,8 @@
 use super::calibrate::{calibration_set, model_kinds};
 use super::card::{BiomarkerEntry, CARD_FORMAT, CARD_VERSION, ModelCard, Sizes, card_path};
 use super::convert::float_model;
-use super::lowrank;
 use super::fidelity::{self, CompareInfo, Draws, Fidelity, case_seed, samples_from_draws};
+use super::lowrank;
 use crate::eval::evaluate::{read_run_info, run_dataset};
 use crate::npe::cli::model_dir;
 use crate::npe::data::{Split, load_records};

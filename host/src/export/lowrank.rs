@@ -263,7 +263,10 @@ impl Factorisation {
     pub fn retained_on(&self, features: &[Vec<f32>]) -> Result<f64> {
         let p = self.mu.len();
         if let Some(i) = features.iter().position(|f| f.len() != p) {
-            bail!("case {i} has {} features, the context map {p}", features[i].len());
+            bail!(
+                "case {i} has {} features, the context map {p}",
+                features[i].len()
+            );
         }
         if features.is_empty() {
             bail!("no cases to measure the retained variance on");

@@ -67,7 +67,7 @@ pub struct LowRank {
     /// The same fraction on held-out windows (`1 − Σ‖(I − U_r U_rᵀ) Y (f − μ)‖² /
     /// Σ‖Y (f − μ)‖²`, μ the calibration mean), if measured.
     pub held_out_retained: Option<f64>,
-    /// Windows of `held_out_retained` and where they come from.
+    /// Windows `held_out_retained` was measured on.
     pub held_out_cases: usize,
     /// Where the held-out windows come from.
     pub held_out_subset: String,

@@ -419,6 +419,8 @@ fn export_stage(
             max_test: None,
             dataset: None,
             quantize: cardiotwin_firmware::build::QuantizeOptions::default(),
+            context_rank: None,
+            context_balance: 0.0,
             noise_floor: true,
             out: ctm.clone(),
             progress: !quiet,

@@ -323,3 +323,40 @@ fn the_per_cycle_volume_restore_is_small_and_exact() {
     println!("largest per-cycle restore at baseline: {worst:.4} mL of {v0:.1} mL");
     assert!(worst < 1e-4 * v0, "per-cycle leak {worst} mL");
 }
+
+#[test]
+fn a_slow_sample_stops_near_its_long_run_periodic_state() {
+    // Seed 0:66 (85 bpm, R2 × 1.50, C × 1.32, LV Ees 1.30): its slowest modes decay
+    // ≈ 0.95× per cycle. Stopping on a small cycle-to-cycle change alone (before the
+    // slow-mode extrapolation and the PPG test) left PPG NRMS 108 % and CO 5.4 % from
+    // the state of 150 plain cycles.
+    use cardiotwin::closedloop::bench::compare;
+    use cardiotwin::dataset::prior::Prior;
+    let theta = Theta::from_slice(&Prior::paper().sample(0, 66)).unwrap();
+    let q = quick();
+    let r = run(&theta);
+    let long = simulate(
+        &theta,
+        &Preset {
+            cycles_max: 150,
+            fixed_cycles: true,
+            replicate_cycle: false,
+            extrapolate: false,
+            ..q
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    let (rel, nrms) = compare(&long, &r);
+    let d_cvp = (r.biomarkers[4] - long.biomarkers[4]).abs();
+    println!(
+        "seed 0:66 quick: {} cycles; vs 150 plain cycles: CO {:.2} %, |ΔCVP| {:.3} mmHg, PPG NRMS {:.2} %",
+        r.cycles,
+        100.0 * rel[1],
+        d_cvp,
+        100.0 * nrms[1]
+    );
+    assert!(rel[1] < 0.015, "CO off by {:.2} %", 100.0 * rel[1]);
+    assert!(d_cvp < 0.1, "CVP off by {d_cvp:.3} mmHg");
+    assert!(nrms[1] < 0.10, "PPG NRMS {:.2} %", 100.0 * nrms[1]);
+}

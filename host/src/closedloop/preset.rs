@@ -5,19 +5,21 @@
 //! that; at most 100 cycles), then record one cycle and repeat it; `fast` approaches the
 //! periodic state on the 1 cm grid first (at twice the tolerances) and finishes on its
 //! own grid (at least 3 cycles there); `quick` = `fast` at dx 1 cm, 0.1 tolerances, PPG
-//! 0.3 %, for the demo dataset and CI.
+//! 0.6 %, for the demo dataset and CI.
 //!
 //! Every preset extrapolates the loop's slowest mode away (blood moving between the
 //! systemic veins and Set B's very compliant pulmonary veins, ≈ 0.9× per cycle; vector
 //! Aitken on the cycle-mean 0D volumes, at most 4 jumps, see
 //! [`crate::circulation::extrapolate`]) and declares periodicity only once that mode is
 //! settled. Without it, stopping at a small cycle-to-cycle change left the slow mode
-//! ~10× that change away: `fast` against 150 plain cycles of itself (prior seed 2026,
-//! samples 4, 9, 18, 6, 10, 16, 19 and the baseline; `host/examples/periodic_study.rs`)
-//! had CVP off by up to 28 % and PPG NRMS up to 27 %; with the extrapolation and the
-//! PPG test, CVP ≤ 4.6 % (0.013 mmHg of 0.28) and PPG NRMS ≤ 1.0 %, at 13–87 cycles.
-//! `quick` on its slowest samples (seed 0:19, 0:27, 0:66; R2 × 1.5–1.9): PPG NRMS
-//! 86–108 % before, 2.4–4.4 % now.
+//! ~10× that change away. Measured against 150 plain cycles of the same preset
+//! (`cargo run --release -p cardiotwin --example periodic_study -- 30 quick 150`, prior
+//! seed 0, samples 0–29): `quick` before — 9.8 cycles, 0.37 s, max |ΔCVP| 0.27 mmHg,
+//! CO 2.8 %, PPG NRMS max 89 % (p90 29 %); `quick` now — 17.9 cycles, 0.57 s, |ΔCVP|
+//! 0.047 mmHg, CO 1.1 %, PPG NRMS max 7.3 % (p90 6.0 %); a 0.3 % PPG tolerance would
+//! give 4.8 % at 22 cycles. `fast` (an earlier revision without the 4-jump cap, seed
+//! 2026 samples 0, 4, 6, 9, 10, 16, 18, 19): CVP error from up to 28 % to ≤ 4.6 %
+//! (0.013 mmHg of 0.28), PPG NRMS from up to 27 % to ≤ 1.0 %, at 13–87 cycles.
 //!
 //! `paper` starts from `fast`'s periodic state, resampled onto its grid: its 30 cycles
 //! are the paper's way to reach periodic steady state (Methods), and from the default
@@ -111,7 +113,7 @@ impl Preset {
                 fixed_cycles: false,
                 tol_mmhg: 0.1,
                 tol_ml: 0.1,
-                tol_ppg: 0.003,
+                tol_ppg: 0.006,
                 replicate_cycle: true,
                 coarse_start_dx: None,
                 start_from: None,

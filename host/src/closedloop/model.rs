@@ -512,10 +512,8 @@ impl ClosedLoop {
     /// The volumes the slow mode moves, mL: the 0D compartments ([`StateIndex::VOLUMES`]
     /// order). (The terminal Windkessels and the 1D tree move with it too; adding the
     /// Windkessels' C·Pc without the tree's volume made the jumps no better.)
-    pub fn slow_volumes(&self, out: &mut Vec<f64>) -> Result<()> {
-        out.clear();
-        out.extend_from_slice(&self.heart()?.volumes());
-        Ok(())
+    pub fn slow_volumes(&self) -> Result<[f64; 15]> {
+        Ok(self.heart()?.volumes())
     }
 
     /// Moves blood between the 0D compartments by an extrapolation jump `c`

@@ -96,16 +96,13 @@ const QUIET_CYCLES: usize = 6;
 /// Time-weighted mean of the slow volumes ([`ClosedLoop::slow_volumes`]) over one cycle.
 #[derive(Default)]
 struct VolumeMean {
-    sum: Vec<f64>,
-    now: Vec<f64>,
+    sum: [f64; 15],
     time: f64,
 }
 
 impl VolumeMean {
     fn add(&mut self, m: &ClosedLoop, dt: f64) -> Result<()> {
-        m.slow_volumes(&mut self.now)?;
-        self.sum.resize(self.now.len(), 0.0);
-        for (a, v) in self.sum.iter_mut().zip(&self.now) {
+        for (a, v) in self.sum.iter_mut().zip(m.slow_volumes()?) {
             *a += v * dt;
         }
         self.time += dt;
@@ -113,11 +110,10 @@ impl VolumeMean {
     }
 
     /// The mean so far, and a fresh start.
-    fn take(&mut self) -> Vec<f64> {
+    fn take(&mut self) -> [f64; 15] {
         let t = self.time.max(f64::MIN_POSITIVE);
-        let mean = self.sum.iter().map(|a| a / t).collect();
-        self.sum.iter_mut().for_each(|a| *a = 0.0);
-        self.time = 0.0;
+        let mean = self.sum.map(|a| a / t);
+        *self = Self::default();
         mean
     }
 }
@@ -265,16 +261,28 @@ fn coarse_start(
         },
         (None, None) => return None,
     };
-    let mut m = ClosedLoop::new(theta, &start).ok()?;
-    let (first, cycles_min) = match coarse_start(theta, &start, progress) {
-        Some((c, n)) => {
-            m.adopt_state(&c).ok()?;
+    let (m, a, _) = settle(theta, &start, progress).ok()?;
+    a.converged.then_some((m, a.cycles))
+}
+
+/// `theta` under `preset` from its start (if it has one, else the usual initial state)
+/// to the end of its approach; also returns the cycles the start took.
+fn settle(
+    theta: &Theta,
+    preset: &Preset,
+    progress: &mut impl FnMut(usize, f64),
+) -> Result<(ClosedLoop, Approach, usize)> {
+    let mut m = ClosedLoop::new(theta, preset)?;
+    let (first, cycles_min) = match coarse_start(theta, preset, progress) {
+        // Near periodic already: two comparisons on this grid decide.
+        Some((start, n)) => {
+            m.adopt_state(&start)?;
             (n, FINE_CYCLES_MIN)
         }
-        None => (0, start.cycles_min),
+        None => (0, preset.cycles_min),
     };
-    let a = approach(&mut m, &start, first, cycles_min, progress).ok()?;
-    a.converged.then_some((m, a.cycles))
+    let a = approach(&mut m, preset, first, cycles_min, progress)?;
+    Ok((m, a, first))
 }
 
 /// Runs `theta` with `preset`; `progress(cycle, apw_change)` is called after each cycle.
@@ -284,20 +292,16 @@ pub fn simulate(
     mut progress: impl FnMut(usize, f64),
 ) -> Result<ClosedLoopRun> {
     let t0 = std::time::Instant::now();
-    let mut m = ClosedLoop::new(theta, preset)?;
+    let (
+        mut m,
+        Approach {
+            cycles,
+            mut converged,
+            last_change,
+        },
+        coarse_cycles,
+    ) = settle(theta, preset, &mut progress)?;
     let rr = m.rr();
-    let (mut coarse_cycles, mut cycles_min) = (0, preset.cycles_min);
-    if let Some((coarse, n)) = coarse_start(theta, preset, &mut progress) {
-        m.adopt_state(&coarse)?;
-        coarse_cycles = n;
-        // Near periodic already: two comparisons on this grid decide.
-        cycles_min = FINE_CYCLES_MIN;
-    }
-    let Approach {
-        cycles,
-        mut converged,
-        last_change,
-    } = approach(&mut m, preset, coarse_cycles, cycles_min, &mut progress)?;
     if preset.fixed_cycles {
         converged = true;
     }

@@ -128,6 +128,50 @@ fn quantised_posterior_is_close_to_the_f32_reference() {
 }
 
 #[test]
+fn bias_correction_lowers_the_draws_systematic_error() {
+    // Same base draws (common random numbers) from the f32 reference and from the
+    // model quantised with and without the correction: the mean of (quantised − f32)
+    // over all draws and cases, per variable, in units of the posterior's 90 % width.
+    let spec = synthetic::SyntheticSpec::small();
+    let fm = synthetic::model(&spec, 21);
+    let cal = synthetic::calibration(&fm, 32, 22);
+    let quant = |bias_correction| {
+        let o = QuantizeOptions {
+            bias_correction,
+            ..QuantizeOptions::default()
+        };
+        build::quantize(&fm, &cal, &o).expect("quantize")
+    };
+    let (with, without) = (quant(true), quant(false));
+    assert_ne!(with, without, "the correction changes the biases");
+    let n = 200;
+    let mut shift = [vec![0.0f64; spec.dim], vec![0.0f64; spec.dim]];
+    for case in 0..6u64 {
+        let w = synthetic::windows(spec.signals, 300 + case);
+        let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
+        let (ft, fl) = build::float_posterior(&fm, &refs, n, case).expect("float");
+        let fs = summarize(&ft, &fl, n, spec.dim).unwrap();
+        for (k, bytes) in [&with, &without].into_iter().enumerate() {
+            let (qt, _) = draw(bytes, &w, n, case, Path::DEFAULT, Sampler::OnePass);
+            for j in 0..spec.dim {
+                let width = f64::from((fs[j].q95 - fs[j].q05).abs().max(1e-6));
+                let d: f64 = (0..n)
+                    .map(|i| f64::from(qt[i * spec.dim + j] - ft[i * spec.dim + j]))
+                    .sum();
+                shift[k][j] += d / (n as f64 * width);
+            }
+        }
+    }
+    let total = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>();
+    let (a, b) = (total(&shift[0]), total(&shift[1]));
+    println!("systematic draw error, Σ|mean Δ|/width over cases: corrected {a:.4}, plain {b:.4}");
+    assert!(
+        a < b,
+        "bias correction did not lower the systematic error: {a} vs {b}"
+    );
+}
+
+#[test]
 fn errors_not_panics_for_bad_inputs() {
     let (_, bytes) = model_bytes(&synthetic::SyntheticSpec::small(), 3);
     let m = load(&bytes).unwrap();

@@ -148,6 +148,15 @@ pub struct QuantizeOptions {
     /// variables, hidden units and projection output (int16 has resolution to spare,
     /// so nothing is clipped on calibration data).
     pub int16_headroom: f32,
+    /// Bias correction (Nagel et al. 2019): fold the mean error the int8 weight
+    /// rounding makes on the calibration inputs, Σ (w − ŵ)·E[x], into each output's
+    /// bias. Inputs after a ReLU are positive, so that error is mostly a shift.
+    #[serde(default = "yes")]
+    pub bias_correction: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for QuantizeOptions {
@@ -155,6 +164,7 @@ impl Default for QuantizeOptions {
         Self {
             cnn_percentile: 100.0,
             int16_headroom: 2.0,
+            bias_correction: true,
         }
     }
 }

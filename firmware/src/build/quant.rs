@@ -154,6 +154,57 @@ impl Range {
     }
 }
 
+/// Per-channel means of a layer input over the calibration set.
+#[derive(Default, Clone)]
+struct ChannelMean {
+    sum: Vec<f64>,
+    n: f64,
+}
+
+impl ChannelMean {
+    /// Adds channel-last values `v` of `ch` channels.
+    fn add(&mut self, v: &[f32], ch: usize) {
+        if self.sum.len() != ch {
+            self.sum = vec![0.0; ch];
+        }
+        for row in v.chunks_exact(ch.max(1)) {
+            for (a, &x) in self.sum.iter_mut().zip(row) {
+                *a += f64::from(x);
+            }
+            self.n += 1.0;
+        }
+    }
+
+    fn mean(&self, c: usize) -> f64 {
+        self.sum.get(c).map_or(0.0, |s| s / self.n.max(1.0))
+    }
+}
+
+/// Max-pool of channel-last `x` (`ch` channels) with kernel `k`, as the CNN does it.
+fn max_pool(x: &[f32], ch: usize, k: usize) -> Vec<f32> {
+    let len = x.len() / ch.max(1);
+    let n = len / k.max(1);
+    let mut o = vec![f32::MIN; n * ch];
+    for t in 0..n {
+        for j in 0..k {
+            for c in 0..ch {
+                o[t * ch + c] = o[t * ch + c].max(x[(t * k + j) * ch + c]);
+            }
+        }
+    }
+    o
+}
+
+/// Σ (w_j − q_j·scale)·mean(j): the mean error of a quantised row on the calibration
+/// inputs (added to the bias it is corrected).
+fn rounding_shift(w: &[f32], q: &[i8], scale: f64, mean: impl Fn(usize) -> f64) -> f64 {
+    w.iter()
+        .zip(q)
+        .enumerate()
+        .map(|(j, (&v, &qv))| (f64::from(v) - f64::from(qv) * scale) * mean(j))
+        .sum()
+}
+
 /// Largest multiplier the shift ≥ 33 requantisation represents (just under 2^−2).
 const FAST_MAX: f64 = 0.2499;
 
@@ -224,6 +275,19 @@ pub fn quantize(
         .iter()
         .map(|c| vec![Range::default(); c.convs.len() + 1])
         .collect();
+    // Means of every conv input (pooled where the CNN pools), of the CNN features and
+    // of every MADE layer input, for the bias correction.
+    let mut conv_means: Vec<Vec<ChannelMean>> = model
+        .cnns
+        .iter()
+        .map(|c| vec![ChannelMean::default(); c.convs.len()])
+        .collect();
+    let mut feat_mean = ChannelMean::default();
+    let mut made_means: Vec<Vec<ChannelMean>> = prep
+        .mades
+        .iter()
+        .map(|m| vec![ChannelMean::default(); m.layers.len() + 1])
+        .collect();
     let mut proj_max = 0.0f32;
     let nt = prep.mades.len();
     let mut x_max = vec![0.0f32; nt];
@@ -244,7 +308,21 @@ pub fn quantize(
                 format!("{ns} finite windows of {WINDOW_LEN}"),
             ));
         }
-        let (_, ctx) = prep.context(model, &ws, &mut |s, i, v| cnn_ranges[s][i].add(v, keep));
+        let (feats, ctx) = prep.context(model, &ws, &mut |s, i, v| {
+            cnn_ranges[s][i].add(v, keep);
+            let cnn = &model.cnns[s];
+            if opts.bias_correction && i < cnn.convs.len() {
+                let ch = if i == 0 { 1 } else { cnn.convs[i - 1].c_out };
+                if i == cnn.pool_after {
+                    conv_means[s][i].add(&max_pool(v, ch, cnn.pool_kernel), ch);
+                } else {
+                    conv_means[s][i].add(v, ch);
+                }
+            }
+        });
+        if opts.bias_correction {
+            feat_mean.add(&feats, feats.len());
+        }
         if prep.projection.is_some() {
             proj_max = ctx.iter().fold(proj_max, |m, v| m.max(v.abs()));
         }
@@ -265,6 +343,12 @@ pub fn quantize(
             let (hs, out) = made_forward(&prep.mades[t], &cts[t], &x);
             for (l, h) in hs.iter().enumerate() {
                 h_max[t][l] = h.iter().fold(h_max[t][l], |m, &v| m.max(v));
+            }
+            if opts.bias_correction {
+                made_means[t][0].add(&x, x.len());
+                for (l, h) in hs.iter().enumerate() {
+                    made_means[t][l + 1].add(h, h.len());
+                }
             }
             for k in 0..dim {
                 let al = alpha(out[dim + k], model.flow.log_scale_bound);
@@ -325,8 +409,15 @@ pub fn quantize(
                     .max(bias.abs() / (s_prev * ACC_ROOM))
                     .max(l1 * 32768.0 / ACC_ROOM)
                     .max(1e-30);
-                w.extend(qrow(&row, sw));
-                b.push(qbias(bias, s_prev * sw));
+                let q = qrow(&row, sw);
+                let cm = &conv_means[s][i];
+                let shift = if opts.bias_correction {
+                    rounding_shift(&row, &q, sw, |j| cm.mean(j % c.c_in))
+                } else {
+                    0.0
+                };
+                w.extend(q);
+                b.push(qbias(bias + shift, s_prev * sw));
                 ratio.push(s_prev * sw / s_out);
             }
             let mut s_out = s_out;
@@ -377,8 +468,14 @@ pub fn quantize(
                     .max(f64::from(bb).abs() / ACC_ROOM)
                     .max(l1 * 32768.0 / ACC_ROOM)
                     .max(1e-30);
-                w.extend(qrow(&folded, sw));
-                b.push(qbias(f64::from(bb), sw));
+                let q = qrow(&folded, sw);
+                let shift = if opts.bias_correction {
+                    rounding_shift(&folded, &q, sw, |j| feat_mean.mean(j) / fscale[j])
+                } else {
+                    0.0
+                };
+                w.extend(q);
+                b.push(qbias(f64::from(bb) + shift, sw));
                 ratio.push(sw / s_ctx);
             }
             Some(OLinear {
@@ -438,9 +535,15 @@ pub fn quantize(
                     .max(need / (s_in * ACC_ROOM))
                     .max(1e-30);
                 let mut q = qrow(row, sw);
+                let mm = &made_means[t][l];
+                let shift = if opts.bias_correction {
+                    rounding_shift(row, &q, sw, |j| mm.mean(j))
+                } else {
+                    0.0
+                };
                 reorder_made_row(&mut q);
                 w.extend(q);
-                b.push(qbias(bb, s_in * sw));
+                b.push(qbias(bb + shift, s_in * sw));
                 ratio.push(s_in * sw / s_h[l]);
                 if l == 0 {
                     let swc = (absmax(&crow) / 127.0).max(1e-30);
@@ -464,9 +567,15 @@ pub fn quantize(
                 .max(bb.abs() / (s_last * ACC_ROOM))
                 .max(1e-30);
             let mut q = qrow(row, sw);
+            let mm = &made_means[t][m.layers.len()];
+            let shift = if opts.bias_correction {
+                rounding_shift(row, &q, sw, |j| mm.mean(j))
+            } else {
+                0.0
+            };
             reorder_made_row(&mut q);
             ow.extend(q);
-            ob.push(qbias(bb, s_last * sw));
+            ob.push(qbias(bb + shift, s_last * sw));
             osc.push((s_last * sw) as f32);
         }
         omades.push(OMade {

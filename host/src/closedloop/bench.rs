@@ -6,7 +6,7 @@ use super::preset::Preset;
 use super::run::{ClosedLoopRun, simulate};
 use crate::dataset::prior::Prior;
 use crate::dataset::simulator::{BIOMARKERS, CHANNELS, SIGNAL_SAMPLES};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -33,6 +33,10 @@ pub struct ClosedLoopBenchArgs {
     /// plain run, the reference for what stopping at periodicity loses).
     #[arg(long)]
     pub reference_cycles: Option<usize>,
+    /// Also append each sample's comparison to this file as one JSON line as soon as
+    /// it is done (a long `paper` run cut short keeps what it finished).
+    #[arg(long)]
+    pub jsonl: Option<std::path::PathBuf>,
 }
 
 /// One sample's comparison.
@@ -46,8 +50,15 @@ pub struct SampleComparison {
     pub cycles: [usize; 2],
     /// |Δ| / |reference| per biomarker.
     pub biomarker_rel_error: Vec<f64>,
-    /// RMS(Δ) / range(reference) per channel.
+    /// |Δ| per biomarker, in its unit (for values near zero, such as a CVP of a few
+    /// tenths of a mmHg, where the relative error says little).
+    pub biomarker_abs_error: Vec<f64>,
+    /// RMS(Δ) / range(reference) per channel; the PPG's mean is removed from both
+    /// first (DESIGN.md: the PPG is a relative volume, and the preprocessing removes
+    /// its level).
     pub signal_nrms: Vec<f64>,
+    /// The PPG's NRMS with its level kept (for comparison with earlier runs).
+    pub ppg_level_nrms: f64,
 }
 
 /// The summary.
@@ -69,7 +80,38 @@ pub struct Comparison {
     pub max_signal_nrms: Vec<(String, f64)>,
 }
 
-/// Relative biomarker errors and normalised RMS signal differences of `b` against the reference `a` (the benchmark's measures).
+/// Index of the PPG in [`CHANNELS`].
+const PPG: usize = 1;
+
+/// RMS(x − r) / range(r) over one channel; with `relative`, the two means removed
+/// first.
+fn nrms(r: &[f32], x: &[f32], relative: bool) -> f64 {
+    let mean = |v: &[f32]| v.iter().map(|&p| f64::from(p)).sum::<f64>() / v.len().max(1) as f64;
+    let shift = if relative { mean(x) - mean(r) } else { 0.0 };
+    let (lo, hi) = r
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let mse = r
+        .iter()
+        .zip(x)
+        .map(|(p, q)| (f64::from(q - p) - shift).powi(2))
+        .sum::<f64>()
+        / r.len().max(1) as f64;
+    mse.sqrt() / f64::from(hi - lo).max(1e-12)
+}
+
+/// The PPG's NRMS with its level kept (see [`SampleComparison::ppg_level_nrms`]).
+pub fn ppg_level_nrms(a: &ClosedLoopRun, b: &ClosedLoopRun) -> f64 {
+    let n = SIGNAL_SAMPLES;
+    let ch = PPG * n..(PPG + 1) * n;
+    nrms(&a.signals[ch.clone()], &b.signals[ch], false)
+}
+
+/// Relative biomarker errors and normalised RMS signal differences of `b` against the
+/// reference `a` (the benchmark's measures; the PPG without its level, see
+/// [`SampleComparison::signal_nrms`]).
 pub fn compare(a: &ClosedLoopRun, b: &ClosedLoopRun) -> (Vec<f64>, Vec<f64>) {
     let rel = a
         .biomarkers
@@ -80,22 +122,8 @@ pub fn compare(a: &ClosedLoopRun, b: &ClosedLoopRun) -> (Vec<f64>, Vec<f64>) {
     let n = SIGNAL_SAMPLES;
     let nrms = (0..CHANNELS.len())
         .map(|c| {
-            let (r, x) = (
-                &a.signals[c * n..(c + 1) * n],
-                &b.signals[c * n..(c + 1) * n],
-            );
-            let (lo, hi) = r
-                .iter()
-                .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
-                    (l.min(v), h.max(v))
-                });
-            let mse = r
-                .iter()
-                .zip(x)
-                .map(|(p, q)| ((p - q) as f64).powi(2))
-                .sum::<f64>()
-                / n as f64;
-            mse.sqrt() / f64::from(hi - lo).max(1e-12)
+            let ch = c * n..(c + 1) * n;
+            nrms(&a.signals[ch.clone()], &b.signals[ch], c == PPG)
         })
         .collect();
     (rel, nrms)
@@ -129,6 +157,16 @@ pub fn run(args: &ClosedLoopBenchArgs) -> Result<Comparison> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()?;
+    let jsonl = match &args.jsonl {
+        Some(p) => Some(std::sync::Mutex::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .with_context(|| format!("opening {}", p.display()))?,
+        )),
+        None => None,
+    };
     let samples: Vec<SampleComparison> = pool.install(|| {
         thetas
             .par_iter()
@@ -146,13 +184,29 @@ pub fn run(args: &ClosedLoopBenchArgs) -> Result<Comparison> {
                     100.0 * rel.iter().copied().fold(0.0, f64::max),
                     100.0 * nrms.iter().copied().fold(0.0, f64::max)
                 );
-                Ok(SampleComparison {
+                let sc = SampleComparison {
                     theta: vec![th.hr, th.k1, th.k2, th.k3, th.lv_ees, th.r2_scale, th.c_scale],
                     seconds: [a.wall_s, b.wall_s],
                     cycles: [a.cycles, b.cycles],
                     biomarker_rel_error: rel,
+                    biomarker_abs_error: a
+                        .biomarkers
+                        .iter()
+                        .zip(&b.biomarkers)
+                        .map(|(r, c)| (c - r).abs())
+                        .collect(),
                     signal_nrms: nrms,
-                })
+                    ppg_level_nrms: ppg_level_nrms(&a, &b),
+                };
+                if let Some(f) = &jsonl {
+                    use std::io::Write;
+                    let line = serde_json::to_string(&sc)?;
+                    let mut f = f
+                        .lock()
+                        .map_err(|_| anyhow::anyhow!("the JSON-lines file lock is poisoned"))?;
+                    writeln!(f, "{line}").context("writing the JSON-lines file")?;
+                }
+                Ok(sc)
             })
             .collect::<Result<Vec<_>>>()
     })?;

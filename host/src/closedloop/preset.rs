@@ -2,7 +2,8 @@
 //! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) at dx 0.5 cm, stop when the
 //! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS and the PPG by less
 //! than 0.1 % of its range from one cycle to the next (or have stopped falling below 5×
-//! that; at most 100 cycles), then record one cycle and repeat it; `fast` approaches the
+//! that) and no cycle-mean 0D volume by more than 0.05 mL (at most 100 cycles), then
+//! record one cycle and repeat it; `fast` approaches the
 //! periodic state on the 1 cm grid first (at twice the tolerances) and finishes on its
 //! own grid (at least 3 cycles there); `quick` = `fast` at dx 1 cm, 0.1 tolerances, PPG
 //! 0.6 %, for the demo dataset and CI.
@@ -20,6 +21,14 @@
 //! give 4.8 % at 22 cycles. `fast` (an earlier revision without the 4-jump cap, seed
 //! 2026 samples 0, 4, 6, 9, 10, 16, 18, 19): CVP error from up to 28 % to ≤ 4.6 %
 //! (0.013 mmHg of 0.28), PPG NRMS from up to 27 % to ≤ 1.0 %, at 13–87 cycles.
+//!
+//! `fast`'s 0.05 mL test on the cycle-mean 0D volumes: the waveform tests pass while
+//! CVP and PCWP (cycle means of the venous and pulmonary compartments) still creep.
+//! Against 250–400 plain cycles of `fast` itself (`cardiotwin bench closed-loop
+//! --samples 20 --reference-cycles 250`, seed 2026): without it CVP was off by up to
+//! 6.1 %, PCWP 2.2 %, at 41 cycles and 1.16 s mean (40 prior samples, seed 0, one core
+//! each); at 0.02 mL 19 of 20 samples were within 1 % / 2 % but at 70 cycles and
+//! 1.96 s; 0.05 mL costs 51 cycles and 1.43 s, under the 1.5 s target.
 //!
 //! `paper` starts from `fast`'s periodic state, resampled onto its grid: its 30 cycles
 //! are the paper's way to reach periodic steady state (Methods), and from the default
@@ -53,6 +62,10 @@ pub struct Preset {
     /// with the peripheral Windkessels, slower than APW and LV volume at high HR;
     /// `f64::INFINITY` = not tested).
     pub tol_ppg: f64,
+    /// … and of the cycle-mean 0D volumes, largest change of any compartment, mL
+    /// (`f64::INFINITY` = not tested). The slow venous–pulmonary mode shows up in the
+    /// cycle means (CVP, PCWP) long after the waveforms look periodic.
+    pub tol_slow_ml: f64,
     /// Record one more periodic cycle and repeat it over the 10.24 s, instead of
     /// simulating the whole record.
     pub replicate_cycle: bool,
@@ -84,6 +97,7 @@ impl Preset {
                 tol_mmhg: 0.0,
                 tol_ml: 0.0,
                 tol_ppg: 0.0,
+                tol_slow_ml: 0.0,
                 replicate_cycle: false,
                 coarse_start_dx: None,
                 start_from: Some("fast"),
@@ -99,6 +113,7 @@ impl Preset {
                 tol_mmhg: 0.05,
                 tol_ml: 0.05,
                 tol_ppg: 0.001,
+                tol_slow_ml: 0.05,
                 replicate_cycle: true,
                 coarse_start_dx: Some(1.0),
                 start_from: None,
@@ -114,6 +129,7 @@ impl Preset {
                 tol_mmhg: 0.1,
                 tol_ml: 0.1,
                 tol_ppg: 0.006,
+                tol_slow_ml: f64::INFINITY,
                 replicate_cycle: true,
                 coarse_start_dx: None,
                 start_from: None,

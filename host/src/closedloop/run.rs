@@ -43,6 +43,9 @@ pub struct ClosedLoopRun {
     /// RMS change of the APW (mmHg) and LV volume (mL) over the last two cycles, and of
     /// the PPG as a fraction of its range.
     pub last_change: [f64; 3],
+    /// Largest change of a cycle-mean 0D volume over the last two cycles, mL (∞ before
+    /// two cycles were compared).
+    pub slow_change_ml: f64,
     /// 1D steps in all.
     pub steps: u64,
     /// Grid nodes.
@@ -82,7 +85,8 @@ fn rms(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// With extrapolation, the slow mode counts as settled when no 0D compartment is
-/// predicted to move by more than this many times the preset's LV-volume tolerance.
+/// predicted to move by more than this many times the preset's LV-volume or
+/// slow-volume tolerance, whichever is smaller.
 const JUMP_MIN_PER_TOL: f64 = 10.0;
 
 /// Jumps per approach at most: where the slow mode is not confined to the 0D
@@ -124,6 +128,7 @@ struct Approach {
     cycles: usize,
     converged: bool,
     last_change: [f64; 3],
+    slow_change_ml: f64,
 }
 
 /// Runs whole cycles from cycle `first` (the model's clock at its start) until the
@@ -146,6 +151,10 @@ fn approach(
     // Time-integrated slow volumes over the current cycle (the extrapolator's samples:
     // cycle means carry no jitter from where the last step meets the cycle end).
     let mut volumes = VolumeMean::default();
+    // The previous cycle's means and the largest change of any of them since (after
+    // the last jump only).
+    let mut prev_mean: Option<[f64; 15]> = None;
+    let mut slow_change = f64::INFINITY;
     // Cycles whose comparison counts: both after the last jump.
     let mut compared = 0usize;
     while cycles < first + preset.cycles_max {
@@ -200,6 +209,13 @@ fn approach(
         // it), and periodicity is declared only once it is settled — a small
         // cycle-to-cycle change alone can hide a slow mode still ~10× that far away.
         let mean = volumes.take();
+        if let Some(pm) = &prev_mean {
+            slow_change = mean
+                .iter()
+                .zip(pm)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        }
+        prev_mean = Some(mean);
         // A fixed-cycle run stops jumping for its last cycles, so that what the jump
         // excites has died out before the record.
         let quiet = preset.fixed_cycles && cycles + QUIET_CYCLES >= first + preset.cycles_max;
@@ -207,10 +223,15 @@ fn approach(
         let slow_settled = match extrapolator.as_mut() {
             None => true,
             Some(_) if quiet || spent => true,
-            Some(e) => match e.observe(&mean, JUMP_MIN_PER_TOL * preset.tol_ml) {
+            Some(e) => match e.observe(
+                &mean,
+                JUMP_MIN_PER_TOL * preset.tol_ml.min(preset.tol_slow_ml),
+            ) {
                 SlowMode::Jump(c) => {
                     if m.apply_volume_jump(&c)? > 0.0 {
                         prev = None;
+                        prev_mean = None;
+                        slow_change = f64::INFINITY;
                         history.clear();
                         compared = 0;
                         last_change = [f64::NAN; 3];
@@ -228,6 +249,7 @@ fn approach(
             && cycles - first >= cycles_min
             && compared >= 2
             && periodic(&history, preset)
+            && (preset.tol_slow_ml == f64::INFINITY || slow_change < preset.tol_slow_ml)
         {
             converged = true;
             break;
@@ -237,6 +259,7 @@ fn approach(
         cycles,
         converged,
         last_change,
+        slow_change_ml: slow_change,
     })
 }
 
@@ -255,6 +278,7 @@ fn coarse_start(
             dx,
             tol_mmhg: 2.0 * preset.tol_mmhg,
             tol_ppg: 2.0 * preset.tol_ppg,
+            tol_slow_ml: 2.0 * preset.tol_slow_ml,
             tol_ml: 2.0 * preset.tol_ml,
             coarse_start_dx: None,
             ..*preset
@@ -298,6 +322,7 @@ pub fn simulate(
             cycles,
             mut converged,
             last_change,
+            slow_change_ml,
         },
         coarse_cycles,
     ) = settle(theta, preset, &mut progress)?;
@@ -391,6 +416,7 @@ pub fn simulate(
         coarse_cycles,
         converged,
         last_change,
+        slow_change_ml,
         steps: m.steps(),
         nodes: m.nodes(),
         wall_s: t0.elapsed().as_secs_f64(),

@@ -47,6 +47,10 @@ pub struct ExportArgs {
     /// Sampling seed of the fidelity check.
     #[arg(long, default_value_t = 0)]
     pub sample_seed: u64,
+    /// Sampling seeds the fidelity table averages over (`--sample-seed`, +1, …; each a
+    /// common-random-number pair of the f32 and the quantised posterior).
+    #[arg(long, default_value_t = fidelity::DEFAULT_SEEDS)]
+    pub fidelity_seeds: usize,
     /// Use only the first N test cases in the fidelity check (quick looks; the card
     /// says so).
     #[arg(long)]
@@ -109,6 +113,8 @@ pub struct ExportOptions {
     pub samples: usize,
     /// Fidelity sampling seed.
     pub sample_seed: u64,
+    /// Sampling seeds of the fidelity table.
+    pub fidelity_seeds: usize,
     /// First N test cases only.
     pub max_test: Option<usize>,
     /// Dataset override.
@@ -138,6 +144,7 @@ impl ExportArgs {
             calibration_seed: self.calibration_seed,
             samples: self.samples,
             sample_seed: self.sample_seed,
+            fidelity_seeds: self.fidelity_seeds,
             max_test: self.max_test,
             dataset: self.dataset.clone(),
             quantize: {
@@ -172,6 +179,9 @@ impl ExportArgs {
         }
         if self.sample_seed != 0 {
             s.push_str(&format!(" --sample-seed {}", self.sample_seed));
+        }
+        if self.fidelity_seeds != fidelity::DEFAULT_SEEDS {
+            s.push_str(&format!(" --fidelity-seeds {}", self.fidelity_seeds));
         }
         if let Some(m) = self.max_test {
             s.push_str(&format!(" --max-test {m}"));
@@ -492,24 +502,41 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         None => None,
     };
     let d = post.dim();
-    let t0 = Instant::now();
-    let bar = progress_bar(obs.n as u64, opts.progress, "f32 reference");
-    let float = samples_from_draws(
-        float_draws(&fm, &obs, opts.samples, opts.sample_seed, &bar)?,
-        opts.samples,
-        d,
-    )?;
-    bar.finish_and_clear();
-    let t_float = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
-    let bar = progress_bar(obs.n as u64, opts.progress, "quantised");
-    let quant = samples_from_draws(
-        quant_draws(&ctm, &obs, opts.samples, opts.sample_seed, &bar)?,
-        opts.samples,
-        d,
-    )?;
-    bar.finish_and_clear();
-    let t_quant = t1.elapsed().as_secs_f64();
+    if opts.fidelity_seeds == 0 {
+        bail!("--fidelity-seeds must be at least 1");
+    }
+    let (mut t_float, mut t_quant) = (0.0, 0.0);
+    let mut pairs = Vec::with_capacity(opts.fidelity_seeds);
+    for k in 0..opts.fidelity_seeds as u64 {
+        let seed = opts.sample_seed.wrapping_add(k);
+        let t0 = Instant::now();
+        let bar = progress_bar(
+            obs.n as u64,
+            opts.progress,
+            &format!("f32 reference, seed {seed}"),
+        );
+        let float = samples_from_draws(
+            float_draws(&fm, &obs, opts.samples, seed, &bar)?,
+            opts.samples,
+            d,
+        )?;
+        bar.finish_and_clear();
+        t_float += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let bar = progress_bar(
+            obs.n as u64,
+            opts.progress,
+            &format!("quantised, seed {seed}"),
+        );
+        let quant = samples_from_draws(
+            quant_draws(&ctm, &obs, opts.samples, seed, &bar)?,
+            opts.samples,
+            d,
+        )?;
+        bar.finish_and_clear();
+        t_quant += t1.elapsed().as_secs_f64();
+        pairs.push((float, quant));
+    }
     let t2 = Instant::now();
     let reseeded = if opts.noise_floor {
         let bar = progress_bar(obs.n as u64, opts.progress, "f32, other seeds");
@@ -531,8 +558,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     };
     let t_reseeded = t2.elapsed().as_secs_f64();
     let fid: Fidelity = fidelity::compare(
-        &float,
-        &quant,
+        &pairs,
         reseeded.as_ref(),
         &CompareInfo {
             names: post.biomarker_names(),
@@ -561,9 +587,9 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             d,
         )?;
         bar.finish_and_clear();
+        let float = pairs[0].0.clone();
         info.float_fidelity = Some(fidelity::compare(
-            &float,
-            &lr,
+            &[(float, lr)],
             None,
             &CompareInfo {
                 names: post.biomarker_names(),

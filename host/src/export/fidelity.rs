@@ -9,6 +9,12 @@
 //! tolerances are |ΔMACE| ≤ [`MACE_TOLERANCE`] and |ΔR²| ≤ [`R2_TOLERANCE`]; a
 //! biomarker outside either is flagged.
 //!
+//! Common random numbers remove most but not all of the sampling noise from a Δ: the
+//! draws a tiny density change reorders still depend on the seed. The table is
+//! therefore the mean over [`DEFAULT_SEEDS`] sampling seeds (`seed`, `seed + 1`, …),
+//! each a common-random-number pair, with the standard error of each Δ beside it; the
+//! tolerances apply to the mean.
+//!
 //! The mode (argmax of the density over the draws) is a noisy point estimate: a tiny
 //! change of the density reorders near-equal draws and moves the argmax far, so its R²
 //! differs between two seeds of the *same* float model by more than the 0.005
@@ -27,6 +33,8 @@ use serde::{Deserialize, Serialize};
 pub const MACE_TOLERANCE: f64 = 0.01;
 /// Largest tolerated |ΔR²| per biomarker.
 pub const R2_TOLERANCE: f64 = 0.005;
+/// Sampling seeds the table averages over by default.
+pub const DEFAULT_SEEDS: usize = 5;
 
 /// The seed of test case `case`'s draws.
 pub fn case_seed(seed: u64, case: usize) -> u64 {
@@ -55,6 +63,9 @@ pub struct FidelityRow {
     /// `quant_mace − float_mace`.
     #[serde(with = "nan")]
     pub delta_mace: f64,
+    /// Standard error of `delta_mace` over the sampling seeds (null with one seed).
+    #[serde(with = "nan", default = "nan_default")]
+    pub delta_mace_se: f64,
     /// R² of the f32 posterior's mode.
     #[serde(with = "nan")]
     pub float_r2: f64,
@@ -64,6 +75,9 @@ pub struct FidelityRow {
     /// `quant_r2 − float_r2`.
     #[serde(with = "nan")]
     pub delta_r2: f64,
+    /// Standard error of `delta_r2` over the sampling seeds (null with one seed).
+    #[serde(with = "nan", default = "nan_default")]
+    pub delta_r2_se: f64,
     /// RMS over all draws of (quantised − f32 draw) — with common random numbers the
     /// per-draw quantisation error — in units of the f32 posterior's width (RMS over
     /// cases of the within-case standard deviation). Coverage moves when this is not
@@ -94,6 +108,21 @@ fn nan_default() -> f64 {
     f64::NAN
 }
 
+fn one() -> usize {
+    1
+}
+
+/// Mean and standard error of the mean (NaN with fewer than two values).
+fn mean_se(v: &[f64]) -> (f64, f64) {
+    let (m, sd) = metrics::mean_sd(v);
+    let se = if v.len() > 1 {
+        sd / (v.len() as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    (m, se)
+}
+
 /// The fidelity table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fidelity {
@@ -107,6 +136,9 @@ pub struct Fidelity {
     pub samples: usize,
     /// Sampling seed (case i uses `derive_seed([seed, i])` in both posteriors).
     pub seed: u64,
+    /// Sampling seeds averaged over (`seed`, `seed + 1`, …).
+    #[serde(default = "one")]
+    pub seeds: usize,
     /// Window offset of the test windows.
     pub offset: u64,
     /// Tolerance on |ΔMACE|.
@@ -263,23 +295,25 @@ pub struct CompareInfo<'a> {
     pub seconds: [f64; 3],
 }
 
-/// The fidelity table of quantised draws `quant` against f32 draws `float` (same
-/// cases, same draw count).
+/// The fidelity table of quantised draws against f32 draws, one `(float, quant)` pair
+/// per sampling seed (same cases, same draw count; the first pair is the base seed).
 ///
 /// `float_reseeded`, if given, is the f32 posterior drawn again with other seeds: its
-/// differences from `float` are the Monte-Carlo noise floor of the metrics at this
-/// draw count (what any sampler differs by from itself), reported beside the
-/// quantisation's.
+/// differences from the first pair's `float` are the Monte-Carlo noise floor of the
+/// metrics at this draw count for one seed (what any sampler differs by from itself),
+/// reported beside the quantisation's.
 pub fn compare(
-    float: &Samples,
-    quant: &Samples,
+    pairs: &[(Samples, Samples)],
     float_reseeded: Option<&Samples>,
     info: &CompareInfo<'_>,
 ) -> Result<Fidelity> {
+    let Some((float, quant)) = pairs.first() else {
+        bail!("fidelity: no posterior pairs to compare");
+    };
     let d = float.dim;
     let n = float.n_obs;
     let same = |s: &Samples| s.dim == d && s.n_obs == n && s.n_samples == float.n_samples;
-    if !same(quant) || !float_reseeded.is_none_or(same) {
+    if !pairs.iter().all(|(f, q)| same(f) && same(q)) || !float_reseeded.is_none_or(same) {
         bail!("fidelity: the posteriors were sampled on different shapes");
     }
     if info.truth.len() != n * d || info.names.len() != d || info.units.len() != d {
@@ -292,34 +326,55 @@ pub fn compare(
         })
         .collect();
     let constant: Vec<bool> = sd.iter().map(|s| !(s.is_finite() && *s > 0.0)).collect();
-    let (fm, fr) = mace_r2(float, info.truth, &constant);
-    let (qm, qr) = mace_r2(quant, info.truth, &constant);
-    let (fmed, qmed) = (r2_median(float, info.truth), r2_median(quant, info.truth));
+    // Per seed: [float mace, quant mace, float r2, quant r2, float r2 med, quant r2 med].
+    let per_seed: Vec<[Vec<f64>; 6]> = pairs
+        .iter()
+        .map(|(f, q)| {
+            let (fm, fr) = mace_r2(f, info.truth, &constant);
+            let (qm, qr) = mace_r2(q, info.truth, &constant);
+            [
+                fm,
+                qm,
+                fr,
+                qr,
+                r2_median(f, info.truth),
+                r2_median(q, info.truth),
+            ]
+        })
+        .collect();
+    let col = |k: usize, j: usize| -> Vec<f64> { per_seed.iter().map(|p| p[k][j]).collect() };
+    let mean = |k: usize, j: usize| metrics::mean_sd(&col(k, j)).0;
+    let delta = |a: usize, b: usize, j: usize| -> (f64, f64) {
+        let v: Vec<f64> = per_seed.iter().map(|p| p[b][j] - p[a][j]).collect();
+        mean_se(&v)
+    };
     let (rm, rr) = match float_reseeded {
         Some(r) => mace_r2(r, info.truth, &constant),
         None => (vec![f64::NAN; d], vec![f64::NAN; d]),
     };
     let mut rows = Vec::with_capacity(d);
     for j in 0..d {
-        let (dm, dr) = (qm[j] - fm[j], qr[j] - fr[j]);
+        let ((dm, dm_se), (dr, dr_se)) = (delta(0, 1, j), delta(2, 3, j));
         let rms = draw_rms(float, quant, j) / posterior_sd(float, j);
         let rms = if constant[j] { f64::NAN } else { rms };
         let flagged = dm.abs() > MACE_TOLERANCE || dr.abs() > R2_TOLERANCE;
         rows.push(FidelityRow {
             biomarker: info.names[j].clone(),
             unit: info.units[j].clone(),
-            float_mace: fm[j],
-            quant_mace: qm[j],
+            float_mace: mean(0, j),
+            quant_mace: mean(1, j),
             delta_mace: dm,
-            float_r2: fr[j],
-            quant_r2: qr[j],
+            delta_mace_se: dm_se,
+            float_r2: mean(2, j),
+            quant_r2: mean(3, j),
             delta_r2: dr,
-            float_r2_median: fmed[j],
-            quant_r2_median: qmed[j],
-            delta_r2_median: qmed[j] - fmed[j],
+            delta_r2_se: dr_se,
+            float_r2_median: mean(4, j),
+            quant_r2_median: mean(5, j),
+            delta_r2_median: delta(4, 5, j).0,
             draw_rms_over_posterior_sd: rms,
-            mc_delta_mace: rm[j] - fm[j],
-            mc_delta_r2: rr[j] - fr[j],
+            mc_delta_mace: rm[j] - per_seed[0][0][j],
+            mc_delta_r2: rr[j] - per_seed[0][2][j],
             flagged,
         });
     }
@@ -343,8 +398,15 @@ pub fn compare(
         offset: info.offset,
         mace_tolerance: MACE_TOLERANCE,
         r2_tolerance: R2_TOLERANCE,
-        mace_overall: vec![metrics::mean_sd(&fm).0, metrics::mean_sd(&qm).0],
-        r2_overall: vec![metrics::mean_sd(&fr).0, metrics::mean_sd(&qr).0],
+        seeds: pairs.len(),
+        mace_overall: vec![
+            metrics::mean_sd(&rows.iter().map(|r| r.float_mace).collect::<Vec<_>>()).0,
+            metrics::mean_sd(&rows.iter().map(|r| r.quant_mace).collect::<Vec<_>>()).0,
+        ],
+        r2_overall: vec![
+            metrics::mean_sd(&rows.iter().map(|r| r.float_r2).collect::<Vec<_>>()).0,
+            metrics::mean_sd(&rows.iter().map(|r| r.quant_r2).collect::<Vec<_>>()).0,
+        ],
         max_abs_delta_mace: max_abs(&|r| r.delta_mace),
         max_abs_delta_r2: max_abs(&|r| r.delta_r2),
         mc_max_abs_delta: if float_reseeded.is_some() {
@@ -370,20 +432,31 @@ fn cell(v: f64, w: usize, p: usize) -> String {
 
 /// The table as text (one line per biomarker, then the overall means).
 pub fn table(f: &Fidelity) -> String {
+    let seeds = if f.seeds > 1 {
+        format!(
+            "mean over seeds {}..={}",
+            f.seed,
+            f.seed + f.seeds as u64 - 1
+        )
+    } else {
+        format!("seed {}", f.seed)
+    };
     let mut s = format!(
-        "fidelity on {} test cases × {} draws (seed {}): {} vs {}\n",
-        f.n_test, f.samples, f.seed, f.reference, f.quantised
+        "fidelity on {} test cases × {} draws ({seeds}): {} vs {}\n",
+        f.n_test, f.samples, f.reference, f.quantised
     );
     s.push_str(&format!(
-        "{:<9} {:>12} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8}  flag\n",
+        "{:<9} {:>12} {:>8} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>9} {:>9} {:>8} {:>8}  flag\n",
         "biomarker",
         "unit",
         "MACE f32",
         "MACE q",
         "ΔMACE",
+        "± se",
         "R² f32",
         "R² q",
         "ΔR²",
+        "± se",
         "ΔR² med",
         "rms/width",
         "MC ΔMACE",
@@ -391,15 +464,17 @@ pub fn table(f: &Fidelity) -> String {
     ));
     for r in &f.rows {
         s.push_str(&format!(
-            "{:<9} {:>12} {} {} {} {} {} {} {} {} {} {}  {}\n",
+            "{:<9} {:>12} {} {} {} {} {} {} {} {} {} {} {} {}  {}\n",
             r.biomarker,
             r.unit,
             cell(r.float_mace, 8, 4),
             cell(r.quant_mace, 8, 4),
             cell(r.delta_mace, 8, 4),
+            cell(r.delta_mace_se, 7, 4),
             cell(r.float_r2, 8, 4),
             cell(r.quant_r2, 8, 4),
             cell(r.delta_r2, 8, 4),
+            cell(r.delta_r2_se, 7, 4),
             cell(r.delta_r2_median, 9, 4),
             cell(r.draw_rms_over_posterior_sd, 9, 4),
             cell(r.mc_delta_mace, 8, 4),
@@ -408,19 +483,20 @@ pub fn table(f: &Fidelity) -> String {
         ));
     }
     s.push_str(&format!(
-        "{:<9} {:>12} {} {} {} {} {} {}\n",
+        "{:<9} {:>12} {} {} {} {:>7} {} {} {}\n",
         "mean",
         "",
         cell(f.mace_overall[0], 8, 4),
         cell(f.mace_overall[1], 8, 4),
         cell(f.mace_overall[1] - f.mace_overall[0], 8, 4),
+        "",
         cell(f.r2_overall[0], 8, 4),
         cell(f.r2_overall[1], 8, 4),
         cell(f.r2_overall[1] - f.r2_overall[0], 8, 4),
     ));
     if f.mc_max_abs_delta.iter().all(|v| v.is_finite()) {
         s.push_str(&format!(
-            "Monte-Carlo noise floor (f32 vs f32 with other seeds): max |ΔMACE| {:.4}, max |ΔR²| {:.4}\n",
+            "Monte-Carlo noise floor of one seed (f32 vs f32 with other seeds): max |ΔMACE| {:.4}, max |ΔR²| {:.4}\n",
             f.mc_max_abs_delta[0], f.mc_max_abs_delta[1]
         ));
     }
@@ -438,4 +514,69 @@ pub fn table(f: &Fidelity) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One biomarker, `truth.len()` cases, three draws each around `centre + shift`
+    /// (the middle one the mode).
+    fn draws(truth: &[f64], shift: &[f64]) -> Samples {
+        let mut theta = Vec::new();
+        let mut log_prob = Vec::new();
+        for (t, s) in truth.iter().zip(shift) {
+            theta.extend([t + s - 0.5, t + s, t + s + 0.5]);
+            log_prob.extend([-1.0, 0.0, -1.0]);
+        }
+        Samples {
+            n_obs: truth.len(),
+            n_samples: 3,
+            dim: 1,
+            theta,
+            log_prob,
+        }
+    }
+
+    fn info<'a>(names: &'a [String], truth: &'a [f64]) -> CompareInfo<'a> {
+        CompareInfo {
+            names,
+            units: names,
+            truth,
+            reference: "f".into(),
+            quantised: "q".into(),
+            seed: 0,
+            offset: 0,
+            seconds: [0.0; 3],
+        }
+    }
+
+    #[test]
+    fn the_table_is_the_mean_over_seeds_with_its_standard_error() {
+        let truth = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
+        let names = ["b".to_string()];
+        let zero = [0.0; 6];
+        let noisy = [0.3, -0.2, 0.4, -0.1, 0.2, -0.4];
+        let exact = (draws(&truth, &zero), draws(&truth, &zero));
+        let off = (draws(&truth, &zero), draws(&truth, &noisy));
+        let one = compare(std::slice::from_ref(&off), None, &info(&names, &truth)).unwrap();
+        let d = one.rows[0].delta_r2;
+        assert!(d < -0.01, "a shifted mode loses R²: {d}");
+        assert!(one.rows[0].delta_r2_se.is_nan());
+        assert_eq!(one.seeds, 1);
+        let two = compare(&[exact, off], None, &info(&names, &truth)).unwrap();
+        let r = &two.rows[0];
+        assert_eq!(two.seeds, 2);
+        assert!(
+            (r.delta_r2 - d / 2.0).abs() < 1e-12,
+            "{} vs {}",
+            r.delta_r2,
+            d / 2.0
+        );
+        // Two values 0 and d: sd |d|/√2, standard error |d|/2.
+        assert!((r.delta_r2_se - d.abs() / 2.0).abs() < 1e-12);
+        assert!((r.quant_r2 - r.float_r2 - r.delta_r2).abs() < 1e-12);
+        assert_eq!(r.flagged, r.delta_r2.abs() > R2_TOLERANCE);
+        assert!(compare(&[], None, &info(&names, &truth)).is_err());
+    }
 }

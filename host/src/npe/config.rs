@@ -340,26 +340,65 @@ pub struct TrainConfig {
     /// loss without bound by collapsing onto that 7-dimensional manifold; the jitter
     /// (noise regularisation, Rothfuss et al. 2019) caps that and leaves the gradient
     /// to what the signals say. The learned posterior is the true one convolved with
-    /// N(0, σ²) per standardised biomarker, so σ is scaled by `lr / lr₀` and fades as
-    /// the plateau schedule lowers the rate; validation uses clean targets.
+    /// N(0, σ²) per standardised biomarker, so σ fades ([`Self::theta_noise_fade`]: with
+    /// the rate as the plateau schedule lowers it, or over the epochs); validation uses
+    /// clean targets.
     pub theta_noise: f64,
+    /// The jitter never fades below this σ (0 = it fades all the way).
+    pub theta_noise_min: f64,
+    /// How the jitter fades: with the learning rate, or linearly over `max_epochs`.
+    pub theta_noise_fade: NoiseFade,
+}
+
+/// How the biomarker jitter of [`TrainConfig::theta_noise`] fades.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseFade {
+    /// σ = theta_noise · lr / lr₀: it falls with every plateau step of the rate.
+    #[default]
+    Rate,
+    /// σ = theta_noise · (1 − (epoch − 1) / max_epochs): a fixed-budget anneal, strong
+    /// while the embedding learns and small for the last epochs, whatever the rate does.
+    Epochs,
+}
+
+impl TrainConfig {
+    /// The jitter σ of epoch `epoch` (1-based) at learning rate `lr`.
+    pub fn noise_at(&self, epoch: usize, lr: f64) -> f64 {
+        let faded = match self.theta_noise_fade {
+            NoiseFade::Rate => self.theta_noise * lr / self.lr,
+            NoiseFade::Epochs => {
+                let done = epoch.saturating_sub(1) as f64 / self.max_epochs.max(1) as f64;
+                self.theta_noise * (1.0 - done).max(0.0)
+            }
+        };
+        faded.max(self.theta_noise_min)
+    }
 }
 
 impl TrainConfig {
     /// Optimisation for datasets of a few thousand simulations (`quick`, `device`):
     /// batch 32 (4× the steps per epoch of the paper's 128 — at 1,600 training records
     /// the paper's batch gives 13 steps an epoch and 80 epochs leave the CNN barely
-    /// trained), lr 2e-3, biomarker jitter σ = 0.05 fading with the rate, and a plateau
-    /// patience of 3 so that the rate falls within a few dozen epochs.
+    /// trained), lr 2e-3 with a plateau patience of 3, and biomarker jitter σ = 0.2
+    /// fading linearly to 0 over the epochs.
     ///
-    /// Measured on the 2000-simulation `quick` dataset, ppg+apw+bcg, 40 epochs, 200
-    /// test cases × 300 draws: paper optimisation (80 epochs) mean R² 0.011, MACE
-    /// 0.056; batch 32 alone 0.738 / 0.041; this setting 0.910 / 0.031.
+    /// Measured on the 2000-simulation `quick` dataset, ppg+apw+bcg, 200 test cases ×
+    /// 300 draws (mean R² over the 13, biomarkers with R² ≥ 0.9, mean MACE): paper
+    /// optimisation (80 epochs) 0.011; batch 32 alone 0.738 (both on an earlier
+    /// simulator); σ = 0.05 fading with the rate, 40 epochs 0.836 / 4 / 0.046 and 80
+    /// epochs 0.868 / 8 / 0.053; σ = 0.2 fading with the rate 0.889 / 9 / 0.081 (wide,
+    /// under-confident posteriors: the rate falls once, so σ ends at 0.1); σ = 0.2
+    /// fading over the epochs 0.865 / 7 / 0.026 (this setting). A jitter that falls
+    /// early (plateau patience 1 or 2, or σ = 0.02) lowers the loss and ruins the
+    /// embedding: mean R² 0.40–0.67 — the flow learns the 7-dimensional manifold of
+    /// the 13 biomarkers before the CNN learns the signals.
     pub fn small_data() -> Self {
         Self {
             lr: 2e-3,
             batch_size: 32,
-            theta_noise: 0.05,
+            theta_noise: 0.2,
+            theta_noise_fade: NoiseFade::Epochs,
             plateau: PlateauConfig {
                 patience: 3,
                 ..PlateauConfig::default()
@@ -385,6 +424,8 @@ impl Default for TrainConfig {
             seed: 0,
             eval_batch_size: 512,
             theta_noise: 0.0,
+            theta_noise_min: 0.0,
+            theta_noise_fade: NoiseFade::Rate,
         }
     }
 }
@@ -540,6 +581,9 @@ impl NpeConfig {
         }
         if !(t.theta_noise >= 0.0 && t.theta_noise < 1.0) {
             bail!("train: theta_noise must be in [0, 1) (standardised units)");
+        }
+        if !(t.theta_noise_min >= 0.0 && t.theta_noise_min <= t.theta_noise) {
+            bail!("train: theta_noise_min must be in [0, theta_noise]");
         }
         if t.max_epochs == 0 || t.checkpoint_every == 0 {
             bail!("train: max_epochs and checkpoint_every must be positive");

@@ -643,9 +643,9 @@ pub fn train_model(
         let (mut loss_sum, mut norm_sum, mut batches) = (0.0f64, 0.0f64, 0usize);
         for (rows, offs) in order.chunks(t.batch_size).zip(offsets.chunks(t.batch_size)) {
             let (x, mut th) = data.batch(combo, rows, offs, &device)?;
-            // The jitter fades with the learning rate: it shapes the early fit and
-            // leaves the late, low-rate epochs to sharpen the calibration.
-            let noise = t.theta_noise * lr / t.lr;
+            // The jitter fades (with the rate or over the epochs): it shapes the early
+            // fit and leaves the late epochs to sharpen the calibration.
+            let noise = t.noise_at(epoch, lr);
             if noise > 0.0 {
                 let jitter: Vec<f32> = (0..rows.len() * data.scaler.dim())
                     .map(|_| (rng.normal() * noise) as f32)

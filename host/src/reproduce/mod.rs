@@ -416,6 +416,7 @@ fn export_stage(
             calibration_seed: 0,
             samples: fidelity_samples,
             sample_seed: 0,
+            fidelity_seeds: fidelity::DEFAULT_SEEDS,
             max_test: None,
             dataset: None,
             quantize: cardiotwin_firmware::build::QuantizeOptions::default(),

@@ -67,6 +67,10 @@ pub struct ExportArgs {
     /// flow variables, hidden units and projection (default: the firmware's).
     #[arg(long)]
     pub int16_headroom: Option<f32>,
+    /// Round the int8 weights without folding their mean error on the calibration
+    /// inputs into the biases (the quantiser before bias correction).
+    #[arg(long)]
+    pub no_bias_correction: bool,
     /// Replace the flow's full-width context map by a rank-R factorisation fitted to
     /// the calibration features (a projection of R outputs, R-wide MADE context
     /// layers; see `export::lowrank`). For models without a context projection (the
@@ -155,6 +159,7 @@ impl ExportArgs {
                 if let Some(h) = self.int16_headroom {
                     q.int16_headroom = h;
                 }
+                q.bias_correction = !self.no_bias_correction;
                 q
             },
             context_rank: self.context_rank,
@@ -194,6 +199,9 @@ impl ExportArgs {
         }
         if let Some(h) = self.int16_headroom {
             s.push_str(&format!(" --int16-headroom {h}"));
+        }
+        if self.no_bias_correction {
+            s.push_str(" --no-bias-correction");
         }
         if let Some(r) = self.context_rank {
             s.push_str(&format!(

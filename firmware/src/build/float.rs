@@ -36,6 +36,21 @@ pub(crate) fn cnn_out_shape(cnn: &FloatCnn, len: usize) -> Result<(usize, usize)
 
 /// Runs a CNN in f32 on one window; activations channel-last `[t][c]`. `record(stage,
 /// values)` sees the input (stage 0) and each convolution's output (stage i + 1).
+/// Max-pool of channel-last `x` (`ch` channels) with kernel `k` (a partial last window
+/// is dropped, as the firmware does).
+pub(crate) fn max_pool(x: &[f32], ch: usize, k: usize) -> Vec<f32> {
+    let n = x.len() / ch.max(1) / k.max(1);
+    let mut o = vec![f32::MIN; n * ch];
+    for t in 0..n {
+        for j in 0..k {
+            for c in 0..ch {
+                o[t * ch + c] = o[t * ch + c].max(x[(t * k + j) * ch + c]);
+            }
+        }
+    }
+    o
+}
+
 pub(crate) fn cnn_forward(
     cnn: &FloatCnn,
     window: &[f32],
@@ -44,18 +59,7 @@ pub(crate) fn cnn_forward(
     record(0, window);
     let mut x = window.to_vec();
     let (mut len, mut ch) = (window.len(), 1usize);
-    let pool = |x: &[f32], len: usize, ch: usize, k: usize| -> (Vec<f32>, usize) {
-        let n = len / k.max(1);
-        let mut o = vec![f32::MIN; n * ch];
-        for t in 0..n {
-            for j in 0..k {
-                for c in 0..ch {
-                    o[t * ch + c] = o[t * ch + c].max(x[(t * k + j) * ch + c]);
-                }
-            }
-        }
-        (o, n)
-    };
+    let pool = |x: &[f32], len: usize, ch: usize, k: usize| (max_pool(x, ch, k), len / k.max(1));
     for (i, conv) in cnn.convs.iter().enumerate() {
         if i == cnn.pool_after {
             (x, len) = pool(&x, len, ch, cnn.pool_kernel);

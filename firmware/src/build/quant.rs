@@ -9,7 +9,7 @@
 //! Every accumulator's worst case (Σ|w|·|x|max + |b|) is kept below 2^31 by the
 //! choice of weight scales, and the firmware loader re-checks it.
 
-use super::float::{Prepared, SortedLayer, alpha, made_forward};
+use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
 use super::{BuildError, Calibration, FloatModel, QuantizeOptions, invalid};
 use crate::format::{
     self, Biomarker, Cnn, Conv, Flow, Input, Linear, Made, MadeLayer, Payload, Requant,
@@ -178,21 +178,6 @@ impl ChannelMean {
     fn mean(&self, c: usize) -> f64 {
         self.sum.get(c).map_or(0.0, |s| s / self.n.max(1.0))
     }
-}
-
-/// Max-pool of channel-last `x` (`ch` channels) with kernel `k`, as the CNN does it.
-fn max_pool(x: &[f32], ch: usize, k: usize) -> Vec<f32> {
-    let len = x.len() / ch.max(1);
-    let n = len / k.max(1);
-    let mut o = vec![f32::MIN; n * ch];
-    for t in 0..n {
-        for j in 0..k {
-            for c in 0..ch {
-                o[t * ch + c] = o[t * ch + c].max(x[(t * k + j) * ch + c]);
-            }
-        }
-    }
-    o
 }
 
 /// Σ (w_j − q_j·scale)·mean(j): the mean error of a quantised row on the calibration

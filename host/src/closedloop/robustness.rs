@@ -150,14 +150,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
             if !run.converged {
                 (
                     "not-periodic".to_string(),
-                    format!(
-                        "not periodic after {} cycles (APW change {:.3} mmHg, LV volume change {:.3} mL, PPG change {:.4} of its range, largest 0D cycle-mean volume change {:.3} mL)",
-                        run.cycles,
-                        run.last_change[0],
-                        run.last_change[1],
-                        run.last_change[2],
-                        run.slow_change_ml
-                    ),
+                    run.not_periodic_message(),
                     run.cycles,
                 )
             } else if !(run.biomarkers.iter().all(|v| v.is_finite())

@@ -309,6 +309,20 @@ fn settle(
     Ok((m, a, first))
 }
 
+impl ClosedLoopRun {
+    /// Why this run is not periodic: the cycles run and the last changes.
+    pub fn not_periodic_message(&self) -> String {
+        format!(
+            "not periodic after {} cycles (APW change {:.3} mmHg, LV volume change {:.3} mL, PPG change {:.4} of its range, largest 0D cycle-mean volume change {:.3} mL)",
+            self.cycles,
+            self.last_change[0],
+            self.last_change[1],
+            self.last_change[2],
+            self.slow_change_ml
+        )
+    }
+}
+
 /// Runs `theta` with `preset`; `progress(cycle, apw_change)` is called after each cycle.
 pub fn simulate(
     theta: &Theta,

@@ -29,14 +29,7 @@ impl Simulator for ClosedLoopSimulator {
         if !run.converged {
             return Err(Failure {
                 kind: "numerical".into(),
-                message: format!(
-                    "not periodic after {} cycles (APW change {:.3} mmHg, LV volume change {:.3} mL, PPG change {:.4} of its range, largest 0D cycle-mean volume change {:.3} mL)",
-                    run.cycles,
-                    run.last_change[0],
-                    run.last_change[1],
-                    run.last_change[2],
-                    run.slow_change_ml
-                ),
+                message: run.not_periodic_message(),
             });
         }
         Ok(Simulation {

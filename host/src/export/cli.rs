@@ -396,6 +396,9 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     if opts.samples < 2 {
         bail!("--samples must be at least 2");
     }
+    if opts.fidelity_seeds == 0 {
+        bail!("--fidelity-seeds must be at least 1");
+    }
     let run = &opts.run;
     let info = read_run_info(run)?;
     if !info.combos.contains(&opts.combo) {
@@ -510,61 +513,42 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         None => None,
     };
     let d = post.dim();
-    if opts.fidelity_seeds == 0 {
-        bail!("--fidelity-seeds must be at least 1");
-    }
+    // One sampling pass behind a progress bar: the draws as `Samples` and its seconds.
+    let timed = |label: &str, draws: &dyn Fn(&indicatif::ProgressBar) -> Result<Vec<Draws>>| {
+        let t = Instant::now();
+        let bar = progress_bar(obs.n as u64, opts.progress, label);
+        let s = samples_from_draws(draws(&bar)?, opts.samples, d)?;
+        bar.finish_and_clear();
+        anyhow::Ok((s, t.elapsed().as_secs_f64()))
+    };
     let (mut t_float, mut t_quant) = (0.0, 0.0);
     let mut pairs = Vec::with_capacity(opts.fidelity_seeds);
     for k in 0..opts.fidelity_seeds as u64 {
         let seed = opts.sample_seed.wrapping_add(k);
-        let t0 = Instant::now();
-        let bar = progress_bar(
-            obs.n as u64,
-            opts.progress,
-            &format!("f32 reference, seed {seed}"),
-        );
-        let float = samples_from_draws(
-            float_draws(&fm, &obs, opts.samples, seed, &bar)?,
-            opts.samples,
-            d,
-        )?;
-        bar.finish_and_clear();
-        t_float += t0.elapsed().as_secs_f64();
-        let t1 = Instant::now();
-        let bar = progress_bar(
-            obs.n as u64,
-            opts.progress,
-            &format!("quantised, seed {seed}"),
-        );
-        let quant = samples_from_draws(
-            quant_draws(&ctm, &obs, opts.samples, seed, &bar)?,
-            opts.samples,
-            d,
-        )?;
-        bar.finish_and_clear();
-        t_quant += t1.elapsed().as_secs_f64();
+        let (float, tf) = timed(&format!("f32 reference, seed {seed}"), &|bar| {
+            float_draws(&fm, &obs, opts.samples, seed, bar)
+        })?;
+        let (quant, tq) = timed(&format!("quantised, seed {seed}"), &|bar| {
+            quant_draws(&ctm, &obs, opts.samples, seed, bar)
+        })?;
+        t_float += tf;
+        t_quant += tq;
         pairs.push((float, quant));
     }
-    let t2 = Instant::now();
-    let reseeded = if opts.noise_floor {
-        let bar = progress_bar(obs.n as u64, opts.progress, "f32, other seeds");
-        let r = samples_from_draws(
+    let (reseeded, t_reseeded) = if opts.noise_floor {
+        let (r, t) = timed("f32, other seeds", &|bar| {
             float_draws(
                 &fm,
                 &obs,
                 opts.samples,
                 fidelity::reseeded(opts.sample_seed),
-                &bar,
-            )?,
-            opts.samples,
-            d,
-        )?;
-        bar.finish_and_clear();
-        Some(r)
+                bar,
+            )
+        })?;
+        (Some(r), t)
     } else {
-        None
+        (None, 0.0)
     };
-    let t_reseeded = t2.elapsed().as_secs_f64();
     let fid: Fidelity = fidelity::compare(
         &pairs,
         reseeded.as_ref(),
@@ -587,14 +571,9 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     // draws), which splits the error of the table above into factorisation and
     // quantisation.
     if let (Some(f), Some(info)) = (&factor, low_rank.as_mut()) {
-        let t3 = Instant::now();
-        let bar = progress_bar(obs.n as u64, opts.progress, "f32 factorised");
-        let lr = samples_from_draws(
-            float_draws(&f.model, &obs, opts.samples, opts.sample_seed, &bar)?,
-            opts.samples,
-            d,
-        )?;
-        bar.finish_and_clear();
+        let (lr, t_lr) = timed("f32 factorised", &|bar| {
+            float_draws(&f.model, &obs, opts.samples, opts.sample_seed, bar)
+        })?;
         let float = pairs[0].0.clone();
         info.float_fidelity = Some(fidelity::compare(
             &[(float, lr)],
@@ -610,7 +589,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
                 ),
                 seed: opts.sample_seed,
                 offset,
-                seconds: [t_float, t3.elapsed().as_secs_f64(), 0.0],
+                seconds: [t_float, t_lr, 0.0],
             },
         )?);
     }

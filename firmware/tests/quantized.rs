@@ -172,6 +172,79 @@ fn bias_correction_lowers_the_draws_systematic_error() {
 }
 
 #[test]
+fn error_compensation_lowers_the_cnn_feature_error() {
+    // The CNN features of held-out windows through the integer path, with and without
+    // OPTQ's error-compensating rounding of the conv weights, against the f32
+    // features: relative RMS error after the one scale per signal that maps int16
+    // features to real values (fitted by least squares, so the test needs no
+    // internals of the quantiser).
+    let spec = synthetic::SyntheticSpec::small();
+    let fm = synthetic::model(&spec, 31);
+    let cal = synthetic::calibration(&fm, 32, 32);
+    let quant = |error_compensation| {
+        let o = QuantizeOptions {
+            error_compensation,
+            ..QuantizeOptions::default()
+        };
+        build::quantize(&fm, &cal, &o).expect("quantize")
+    };
+    let (with, without) = (quant(true), quant(false));
+    assert_ne!(with, without, "the compensation changes the conv weights");
+    let mut err = [0.0f64; 2];
+    for (k, bytes) in [&with, &without].into_iter().enumerate() {
+        let m = load(bytes).expect("load");
+        let mut s = Box::new(Scratch::new());
+        // Per signal: Σ f·q, Σ q², Σ f² over the cases.
+        let mut acc = vec![[0.0f64; 3]; spec.signals];
+        let mut pairs: Vec<Vec<(f64, f64)>> = vec![Vec::new(); spec.signals];
+        for case in 0..8u64 {
+            let w = synthetic::windows(spec.signals, 500 + case);
+            let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
+            let f = build::float_features(&fm, &refs).expect("f32 features");
+            m.embed(&refs, &mut s).expect("embed");
+            let q = s.features();
+            let (mut host0, mut fw0) = (0, 0);
+            for (sig, cnn) in fm.cnns.iter().enumerate() {
+                let n = m.feature_counts()[sig];
+                let c = cnn.convs.last().expect("convs").c_out;
+                let t_len = n / c;
+                for t in 0..t_len {
+                    for ch in 0..c {
+                        // host `[c][t]`, firmware `[t][c]`
+                        let fv = f64::from(f[host0 + ch * t_len + t]);
+                        let qv = f64::from(q[fw0 + t * c + ch]);
+                        acc[sig][0] += fv * qv;
+                        acc[sig][1] += qv * qv;
+                        acc[sig][2] += fv * fv;
+                        pairs[sig].push((fv, qv));
+                    }
+                }
+                host0 += n;
+                fw0 += n;
+            }
+        }
+        for (sig, a) in acc.iter().enumerate() {
+            let scale = a[0] / a[1].max(1e-30);
+            let res: f64 = pairs[sig]
+                .iter()
+                .map(|(f, q)| (f - scale * q).powi(2))
+                .sum();
+            err[k] += (res / a[2].max(1e-30)).sqrt() / spec.signals as f64;
+        }
+    }
+    println!(
+        "CNN feature error, relative RMS: compensated {:.3e}, nearest rounding {:.3e}",
+        err[0], err[1]
+    );
+    assert!(
+        err[0] < 0.8 * err[1],
+        "error compensation did not lower the CNN feature error: {} vs {}",
+        err[0],
+        err[1]
+    );
+}
+
+#[test]
 fn errors_not_panics_for_bad_inputs() {
     let (_, bytes) = model_bytes(&synthetic::SyntheticSpec::small(), 3);
     let m = load(&bytes).unwrap();

@@ -10,6 +10,7 @@
 //! x_{perms[t−1][j]}` before transform `t > 0`; base N(0, I).
 
 mod float;
+mod optq;
 mod quant;
 pub mod synthetic;
 
@@ -153,6 +154,12 @@ pub struct QuantizeOptions {
     /// bias. Inputs after a ReLU are positive, so that error is mostly a shift.
     #[serde(default = "yes")]
     pub bias_correction: bool,
+    /// Error-compensating rounding of the convolution weights (OPTQ, Frantar et al.
+    /// 2023): each row is rounded one weight at a time on the same int8 grid, every
+    /// rounding error moved onto the weights not yet rounded so that the error of the
+    /// layer's output on the calibration patches is least.
+    #[serde(default = "yes")]
+    pub error_compensation: bool,
 }
 
 fn yes() -> bool {
@@ -165,6 +172,7 @@ impl Default for QuantizeOptions {
             cnn_percentile: 100.0,
             int16_headroom: 2.0,
             bias_correction: true,
+            error_compensation: true,
         }
     }
 }

@@ -10,6 +10,7 @@
 //! choice of weight scales, and the firmware loader re-checks it.
 
 use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
+use super::optq::{Compensator, SecondMoment};
 use super::{BuildError, Calibration, FloatModel, QuantizeOptions, invalid};
 use crate::format::{
     self, Biomarker, Cnn, Conv, Flow, Input, Linear, Made, MadeLayer, Payload, Requant,
@@ -23,6 +24,8 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 const ACC_ROOM: f64 = 1_073_741_824.0; // 2^30: room for |bias| and the context term
+/// OPTQ's diagonal damping, as a fraction of the mean input second moment.
+const OPTQ_DAMP: f64 = 0.01;
 
 fn bytes_i8(v: &[i8]) -> Vec<u8> {
     v.iter().map(|&x| x as u8).collect()
@@ -267,6 +270,12 @@ pub fn quantize(
         .iter()
         .map(|c| vec![ChannelMean::default(); c.convs.len()])
         .collect();
+    // Second moments of every conv input patch, for the error-compensating rounding.
+    let mut conv_moments: Vec<Vec<SecondMoment>> = model
+        .cnns
+        .iter()
+        .map(|c| vec![SecondMoment::default(); c.convs.len()])
+        .collect();
     let mut feat_mean = ChannelMean::default();
     let mut made_means: Vec<Vec<ChannelMean>> = prep
         .mades
@@ -296,12 +305,21 @@ pub fn quantize(
         let (feats, ctx) = prep.context(model, &ws, &mut |s, i, v| {
             cnn_ranges[s][i].add(v, keep);
             let cnn = &model.cnns[s];
-            if opts.bias_correction && i < cnn.convs.len() {
+            if (opts.bias_correction || opts.error_compensation) && i < cnn.convs.len() {
                 let ch = if i == 0 { 1 } else { cnn.convs[i - 1].c_out };
-                if i == cnn.pool_after {
-                    conv_means[s][i].add(&max_pool(v, ch, cnn.pool_kernel), ch);
+                let pooled;
+                let input = if i == cnn.pool_after {
+                    pooled = max_pool(v, ch, cnn.pool_kernel);
+                    &pooled[..]
                 } else {
-                    conv_means[s][i].add(v, ch);
+                    v
+                };
+                if opts.bias_correction {
+                    conv_means[s][i].add(input, ch);
+                }
+                if opts.error_compensation {
+                    let c = &cnn.convs[i];
+                    conv_moments[s][i].add_patches(input, ch, c.kernel, c.stride);
                 }
             }
         });
@@ -380,6 +398,8 @@ pub fn quantize(
                 return Err(invalid(field, "non-finite weights"));
             }
             let s_out = floor_scale(r[i + 1].percentile(opts.cnn_percentile), 32767.0);
+            let comp = Compensator::new(&conv_moments[s][i], OPTQ_DAMP)
+                .filter(|m| m.len() == c.c_in * c.kernel);
             let (mut w, mut b, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
             for o in 0..c.c_out {
                 // [o][i][k] → [o][k][i]
@@ -394,7 +414,22 @@ pub fn quantize(
                     .max(bias.abs() / (s_prev * ACC_ROOM))
                     .max(l1 * 32768.0 / ACC_ROOM)
                     .max(1e-30);
-                let q = qrow(&row, sw);
+                let plain = qrow(&row, sw);
+                // The compensated row keeps the accumulator bound of the plain one.
+                let l1q = |q: &[i8]| q.iter().map(|&v| i32::from(v).unsigned_abs()).sum::<u32>();
+                let q = match &comp {
+                    Some(m) => {
+                        let q = m.round_row(&row, sw);
+                        if f64::from(l1q(&q)) * 32768.0
+                            <= ACC_ROOM.max(f64::from(l1q(&plain)) * 32768.0)
+                        {
+                            q
+                        } else {
+                            plain
+                        }
+                    }
+                    None => plain,
+                };
                 let cm = &conv_means[s][i];
                 let shift = if opts.bias_correction {
                     rounding_shift(&row, &q, sw, |j| cm.mean(j % c.c_in))

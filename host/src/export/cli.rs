@@ -71,6 +71,10 @@ pub struct ExportArgs {
     /// inputs into the biases (the quantiser before bias correction).
     #[arg(long)]
     pub no_bias_correction: bool,
+    /// Round every convolution weight to its nearest int8 step, without OPTQ's error
+    /// compensation on the calibration patches (the quantiser before it).
+    #[arg(long)]
+    pub no_error_compensation: bool,
     /// Replace the flow's full-width context map by a rank-R factorisation fitted to
     /// the calibration features (a projection of R outputs, R-wide MADE context
     /// layers; see `export::lowrank`). For models without a context projection (the
@@ -160,6 +164,7 @@ impl ExportArgs {
                     q.int16_headroom = h;
                 }
                 q.bias_correction = !self.no_bias_correction;
+                q.error_compensation = !self.no_error_compensation;
                 q
             },
             context_rank: self.context_rank,
@@ -202,6 +207,9 @@ impl ExportArgs {
         }
         if self.no_bias_correction {
             s.push_str(" --no-bias-correction");
+        }
+        if self.no_error_compensation {
+            s.push_str(" --no-error-compensation");
         }
         if let Some(r) = self.context_rank {
             s.push_str(&format!(

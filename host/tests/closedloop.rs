@@ -254,7 +254,7 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
 }
 
 #[test]
-#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (44.9 vs 46.2 mmHg for c_scale 0.5 vs 2.0): terminal reflections, not peripheral compliance, set it in this tree"]
+#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (46.0 / 46.6 / 47.3 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; impedance-matched R1 still gives 43.4 / 43.3 / 43.7"]
 fn higher_peripheral_compliance_lowers_pulse_pressure() {
     let base = Theta::baseline();
     let pp = |c_scale: f64| ptp(trace(&run(&Theta { c_scale, ..base }), 0));

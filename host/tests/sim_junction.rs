@@ -6,7 +6,7 @@ mod sim_common;
 use cardiotwin::sim::junction::JunctionPressure;
 use cardiotwin::sim::network::read_openbf_yaml;
 use cardiotwin::sim::simulation::{RunOptions, run_periodic};
-use cardiotwin::sim::solver::{Network, TimeStep};
+use cardiotwin::sim::solver::{GRID_MIN_FRACTION, Grid, Network, TimeStep};
 use sim_common::data;
 
 /// Steps `net` over `seconds` and returns the worst relative mass imbalance
@@ -93,4 +93,63 @@ fn adan56_junctions_conserve_mass() {
     );
     assert!(mass < 1e-12, "mass imbalance {mass:e}");
     assert!(jump < 1e-6, "pressure jump {jump:e}");
+}
+
+/// A grid graded by wave speed: the stiffest vessel keeps the spacing, every other one
+/// gets dx · c₀/c₀,max (never coarser, at most one cell's rounding finer), the CFL step is
+/// the uniform grid's, and the junctions still conserve mass.
+#[test]
+fn a_grid_graded_by_wave_speed_keeps_the_time_step_and_conserves_mass() {
+    let spec = read_openbf_yaml(&data("adan56/adan56.yaml")).expect("adan56");
+    let dx = 0.5;
+    let uniform = Network::from_spec(&spec, dx).expect("uniform network");
+    let inlet = spec.inlet.clone().expect("inlet table");
+    let mut graded =
+        Network::with_grid(&spec, Grid::WaveSpeed(dx), Box::new(inlet)).expect("graded network");
+    let c0 = |v: &cardiotwin::sim::vessel::Vessel| {
+        (0..v.nodes())
+            .map(|i| v.wave_speed(i, v.a0(i)))
+            .fold(0.0, f64::max)
+    };
+    let c_max = uniform.vessels.iter().map(c0).fold(0.0, f64::max);
+    let (mut finer, mut nodes) = (0, [0usize; 2]);
+    for (u, g) in uniform.vessels.iter().zip(&graded.vessels) {
+        let target = dx * (c0(u) / c_max).max(GRID_MIN_FRACTION);
+        // L / max(⌈L / target⌉, 4): a vessel has at least 4 cells.
+        let length = g.dx * (g.nodes() - 1) as f64;
+        let cells = ((length / target - 1e-9).ceil() as usize).max(4);
+        assert!(
+            (g.dx - length / cells as f64).abs() < 1e-9 * length && g.dx <= target * (1.0 + 1e-12),
+            "{}: dx {} for target {target}",
+            g.label,
+            g.dx
+        );
+        finer += usize::from(g.nodes() > u.nodes());
+        nodes[0] += u.nodes();
+        nodes[1] += g.nodes();
+    }
+    eprintln!(
+        "adan56 graded by wave speed: {} of {} vessels finer, {} → {} nodes",
+        finer,
+        uniform.vessels.len(),
+        nodes[0],
+        nodes[1]
+    );
+    assert!(finer > 0, "no vessel got a finer grid");
+    let mut u = uniform;
+    let dt_u = u
+        .step(TimeStep::Cfl { courant: 0.9 })
+        .expect("uniform step");
+    let dt_g = graded
+        .step(TimeStep::Cfl { courant: 0.9 })
+        .expect("graded step");
+    assert!(
+        (dt_g / dt_u - 1.0).abs() < 0.05,
+        "graded dt {dt_g} vs uniform {dt_u}"
+    );
+    let (mass, _) = worst_over(&mut graded, 0.6, false);
+    assert!(
+        mass < 1e-12,
+        "graded grid: relative mass imbalance {mass:.2e}"
+    );
 }

@@ -170,7 +170,7 @@ impl ClosedLoop {
         };
         let spec = tree.network(&settings);
         let mut net =
-            Network::with_inlet(&spec, preset.dx, Box::new(heart)).context("1D network")?;
+            Network::with_grid(&spec, preset.grid(), Box::new(heart)).context("1D network")?;
         // The whole circulation starts at rest at the mean circulatory filling pressure,
         // so the stressed blood volume is the one the 0D parameters define; the heart
         // then pumps it into the arteries.

@@ -36,7 +36,7 @@
 //! the `fast` grid left PPG NRMS up to 5.5 % and CVP 8 % from the 150-cycle state, and
 //! 30 with extrapolation still 17 % PPG at seed 2026:6 (R2 × 1.85, C × 1.73).
 
-use crate::sim::solver::TimeStep;
+use crate::sim::solver::{Grid, TimeStep};
 use anyhow::{Result, bail};
 
 /// How a closed-loop simulation is discretised and when it counts as periodic.
@@ -81,9 +81,21 @@ pub struct Preset {
     /// ([`SlowModeExtrapolator`](crate::circulation::extrapolate::SlowModeExtrapolator)
     /// on the cycle-mean 0D volumes).
     pub extrapolate: bool,
+    /// Grade the 1D grid by wave speed ([`Grid::WaveSpeed`]): `dx` is the stiffest
+    /// vessel's spacing and softer vessels get proportionally finer ones.
+    pub graded_grid: bool,
 }
 
 impl Preset {
+    /// The 1D grid of this preset.
+    pub fn grid(&self) -> Grid {
+        if self.graded_grid {
+            Grid::WaveSpeed(self.dx)
+        } else {
+            Grid::Uniform(self.dx)
+        }
+    }
+
     /// The preset called `name`.
     pub fn named(name: &str) -> Result<Self> {
         Ok(match name {
@@ -102,10 +114,11 @@ impl Preset {
                 coarse_start_dx: None,
                 start_from: Some("fast"),
                 extrapolate: true,
+                graded_grid: false,
             },
             "fast" => Self {
                 name: "fast",
-                dx: 0.5,
+                dx: 0.7,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
                 cycles_max: 100,
@@ -118,6 +131,7 @@ impl Preset {
                 coarse_start_dx: Some(1.0),
                 start_from: None,
                 extrapolate: true,
+                graded_grid: true,
             },
             "quick" => Self {
                 name: "quick",
@@ -134,6 +148,7 @@ impl Preset {
                 coarse_start_dx: None,
                 start_from: None,
                 extrapolate: true,
+                graded_grid: false,
             },
             other => bail!("unknown simulation preset '{other}' (use quick, fast or paper)"),
         })

@@ -281,6 +281,7 @@ fn coarse_start(
             tol_slow_ml: 2.0 * preset.tol_slow_ml,
             tol_ml: 2.0 * preset.tol_ml,
             coarse_start_dx: None,
+            graded_grid: false,
             ..*preset
         },
         (None, None) => return None,

@@ -28,6 +28,22 @@ pub enum TimeStep {
     },
 }
 
+/// Grid spacing of the vessels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Grid {
+    /// Every vessel at spacing ≤ dx, cm.
+    Uniform(f64),
+    /// The stiffest vessel (largest reference wave speed c₀) at spacing ≤ dx, cm, every
+    /// other vessel at dx · c₀/c₀,max (at least [`GRID_MIN_FRACTION`] of dx). The CFL
+    /// time step is set by the stiffest vessel either way; this gives the soft, large
+    /// vessels the same Courant number instead of a lower one, where Lax–Wendroff's
+    /// dispersion error (∝ (1 − C²)·(k·dx)²) is largest.
+    WaveSpeed(f64),
+}
+
+/// Smallest spacing of a [`Grid::WaveSpeed`] vessel, as a fraction of its dx.
+pub const GRID_MIN_FRACTION: f64 = 0.25;
+
 /// A network ready to step.
 pub struct Network {
     /// Name of the network.
@@ -75,17 +91,48 @@ impl Network {
         dx: f64,
         inlet: Box<dyn InletCoupling>,
     ) -> SimResult<Self> {
+        Self::with_grid(spec, Grid::Uniform(dx), inlet)
+    }
+
+    /// Builds the network on `grid` with any 0D inlet model.
+    pub fn with_grid(
+        spec: &NetworkSpec,
+        grid: Grid,
+        inlet: Box<dyn InletCoupling>,
+    ) -> SimResult<Self> {
         let topo = spec.topology()?;
-        let mut vessels = Vec::with_capacity(spec.vessels.len());
-        for nv in &spec.vessels {
-            vessels.push(Vessel::new(
-                &nv.spec,
-                spec.tube_law,
-                spec.friction,
-                spec.blood,
-                dx,
-            )?);
-        }
+        let build = |dx: &dyn Fn(usize) -> f64| -> SimResult<Vec<Vessel>> {
+            spec.vessels
+                .iter()
+                .enumerate()
+                .map(|(k, nv)| {
+                    Vessel::new(&nv.spec, spec.tube_law, spec.friction, spec.blood, dx(k))
+                })
+                .collect()
+        };
+        let vessels = match grid {
+            Grid::Uniform(dx) => build(&|_| dx)?,
+            Grid::WaveSpeed(dx) => {
+                // The reference wave speed of every vessel on the uniform grid, then each
+                // vessel's spacing in proportion to it.
+                let uniform = build(&|_| dx)?;
+                let c0: Vec<f64> = uniform
+                    .iter()
+                    .map(|v| {
+                        (0..v.nodes())
+                            .map(|i| v.wave_speed(i, v.a0(i)))
+                            .fold(0.0, f64::max)
+                    })
+                    .collect();
+                let c_max = c0.iter().copied().fold(0.0, f64::max);
+                if !(c_max.is_finite() && c_max > 0.0) {
+                    return Err(SimError::Network(format!(
+                        "reference wave speeds must be positive and finite for a graded grid, got a maximum of {c_max}"
+                    )));
+                }
+                build(&|k| dx * (c0[k] / c_max).max(GRID_MIN_FRACTION))?
+            }
+        };
         let mut windkessels = Vec::with_capacity(topo.outlets.len());
         for &k in &topo.outlets {
             let Some(wk) = spec.vessels[k].windkessel.as_ref() else {

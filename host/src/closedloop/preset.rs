@@ -1,5 +1,6 @@
 //! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
-//! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) at dx 0.5 cm, stop when the
+//! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) on a grid graded by wave
+//! speed (the stiffest vessel at dx 0.7 cm, softer ones finer), stop when the
 //! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS and the PPG by less
 //! than 0.1 % of its range from one cycle to the next (or have stopped falling below 5×
 //! that) and no cycle-mean 0D volume by more than 0.05 mL (at most 100 cycles), then
@@ -29,6 +30,17 @@
 //! 6.1 %, PCWP 2.2 %, at 41 cycles and 1.16 s mean (40 prior samples, seed 0, one core
 //! each); at 0.02 mL 19 of 20 samples were within 1 % / 2 % but at 70 cycles and
 //! 1.96 s; 0.05 mL costs 51 cycles and 1.43 s, under the 1.5 s target.
+//!
+//! `fast`'s graded grid ([`Grid::WaveSpeed`]): on a uniform grid the CFL step is set by
+//! the stiffest vessels, so the soft, large ones (the aorta: c₀ 300–560 cm/s against up
+//! to 1,400 in small arteries over the prior) ran at Courant numbers of 0.2–0.5, where
+//! Lax–Wendroff's dispersion error is largest. Grading dx by c₀ gives every vessel the
+//! same Courant number at the same step. Against `paper` on the samples where uniform
+//! dx 0.5 missed the 2 % bound (prior seed 2026; APW NRMS uniform 0.5 → graded 0.7):
+//! 4.26 → 2.19 %, 3.20 → 2.10 %, 2.85 → 2.60 %, 2.83 → 1.94 %, at the same cost (user
+//! CPU per simulation over prior samples 11–20 of `simulate --prior-sample`: 1.07 s
+//! uniform 0.5, 1.06 s graded 0.7, 1.25 s graded 0.6, which gave 2.12, 1.91, 2.52 and
+//! 1.64 %). Halving the Courant number instead made it worse (3.20 → 3.52 %).
 //!
 //! `paper` starts from `fast`'s periodic state, resampled onto its grid: its 30 cycles
 //! are the paper's way to reach periodic steady state (Methods), and from the default

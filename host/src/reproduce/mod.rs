@@ -25,7 +25,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
-//! | `paper` | `fast` (dx 0.5 cm, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
+//! | `paper` | `fast` (dx 0.7 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
 //! Cost on 2 idle cores (measured, `quick`, 660 s in all): the dataset 278 s (7.2
 //! simulations/s, none failing); training 334 s for the 7 device-size models at 40

@@ -196,7 +196,7 @@ impl Plan {
             self.samples
         )];
         if self.preset == "quick" {
-            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.05 on the standardised biomarkers that fades with the learning rate — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly to 0 over the epochs — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.sim != "paper" {
             v.push(format!(
@@ -335,8 +335,6 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     })
 }
 
-/// Fewest posterior draws per test case in the export's float-vs-quantised check.
-const FIDELITY_MIN_SAMPLES: usize = 1000;
 
 /// The combination the wearable runs and `reproduce` exports.
 const DEVICE_COMBO: &str = "ppg+apw+bcg";
@@ -404,10 +402,13 @@ fn export_stage(
     } else {
         std::fs::create_dir_all(export)
             .with_context(|| format!("cannot create {}", export.display()))?;
-        // The fidelity check needs its Monte-Carlo noise below the thresholds it tests:
-        // at 300 draws the float model redrawn with other seeds moves MACE by ≈ 0.012
-        // (over the 0.01 bound), at 1000 by ≈ 0.006.
-        let fidelity_samples = plan.samples.max(FIDELITY_MIN_SAMPLES);
+        // The fidelity check draws as many samples per test case as the evaluation, so
+        // it compares the posteriors the report judges. Its float and quantised draws
+        // share their base noise (common random numbers, 5 seeds), so the Δs carry
+        // little Monte-Carlo noise at 300 draws; the mode's ΔR² is in fact noisier at
+        // 1000 draws, where the highest-density draw reaches into density spikes (on the
+        // `quick` model: LV Ees ΔR² −0.0008 ± 0.0003 at 300, −0.0054 ± 0.0042 at 1000).
+        let fidelity_samples = plan.samples;
         let opts = ExportOptions {
             run: run.to_path_buf(),
             combo,

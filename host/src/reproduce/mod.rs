@@ -335,7 +335,6 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     })
 }
 
-
 /// The combination the wearable runs and `reproduce` exports.
 const DEVICE_COMBO: &str = "ppg+apw+bcg";
 

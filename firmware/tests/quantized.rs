@@ -127,22 +127,31 @@ fn quantised_posterior_is_close_to_the_f32_reference() {
     );
 }
 
+/// A synthetic model (`seed`) quantised with one option on and off (calibration seed
+/// `seed + 1`, 32 cases; every other option the default).
+fn with_and_without(
+    spec: &synthetic::SyntheticSpec,
+    seed: u64,
+    set: fn(&mut QuantizeOptions, bool),
+) -> (build::FloatModel, Vec<u8>, Vec<u8>) {
+    let fm = synthetic::model(spec, seed);
+    let cal = synthetic::calibration(&fm, 32, seed + 1);
+    let quant = |on| {
+        let mut o = QuantizeOptions::default();
+        set(&mut o, on);
+        build::quantize(&fm, &cal, &o).expect("quantize")
+    };
+    let (with, without) = (quant(true), quant(false));
+    (fm, with, without)
+}
+
 #[test]
 fn bias_correction_lowers_the_draws_systematic_error() {
     // Same base draws (common random numbers) from the f32 reference and from the
     // model quantised with and without the correction: the mean of (quantised − f32)
     // over all draws and cases, per variable, in units of the posterior's 90 % width.
     let spec = synthetic::SyntheticSpec::small();
-    let fm = synthetic::model(&spec, 21);
-    let cal = synthetic::calibration(&fm, 32, 22);
-    let quant = |bias_correction| {
-        let o = QuantizeOptions {
-            bias_correction,
-            ..QuantizeOptions::default()
-        };
-        build::quantize(&fm, &cal, &o).expect("quantize")
-    };
-    let (with, without) = (quant(true), quant(false));
+    let (fm, with, without) = with_and_without(&spec, 21, |o, on| o.bias_correction = on);
     assert_ne!(with, without, "the correction changes the biases");
     let n = 200;
     let mut shift = [vec![0.0f64; spec.dim], vec![0.0f64; spec.dim]];
@@ -179,16 +188,7 @@ fn error_compensation_lowers_the_cnn_feature_error() {
     // features to real values (fitted by least squares, so the test needs no
     // internals of the quantiser).
     let spec = synthetic::SyntheticSpec::small();
-    let fm = synthetic::model(&spec, 31);
-    let cal = synthetic::calibration(&fm, 32, 32);
-    let quant = |error_compensation| {
-        let o = QuantizeOptions {
-            error_compensation,
-            ..QuantizeOptions::default()
-        };
-        build::quantize(&fm, &cal, &o).expect("quantize")
-    };
-    let (with, without) = (quant(true), quant(false));
+    let (fm, with, without) = with_and_without(&spec, 31, |o, on| o.error_compensation = on);
     assert_ne!(with, without, "the compensation changes the conv weights");
     let mut err = [0.0f64; 2];
     for (k, bytes) in [&with, &without].into_iter().enumerate() {

@@ -7,7 +7,9 @@
 //! int8 weights: int16 keeps the flow's requantisation error ~100× below int8, which
 //! the |ΔR²| ≤ 0.005 target needs, at no extra cost on the `SMLAD` path.
 //! Every accumulator's worst case (Σ|w|·|x|max + |b|) is kept below 2^31 by the
-//! choice of weight scales, and the firmware loader re-checks it.
+//! choice of weight scales, and the firmware loader re-checks it. Conv rows are rounded
+//! with OPTQ's error compensation ([`super::optq`]) and every row is bias-corrected
+//! (`QuantizeOptions`).
 
 use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
 use super::optq::{Compensator, SecondMoment};
@@ -41,6 +43,11 @@ fn qrow(w: &[f32], scale: f64) -> Vec<i8> {
     w.iter()
         .map(|&v| (f64::from(v) / scale).round().clamp(-127.0, 127.0) as i8)
         .collect()
+}
+
+/// Σ|q| of an int8 row.
+fn l1_i8(q: &[i8]) -> f64 {
+    q.iter().map(|&v| f64::from(v).abs()).sum()
 }
 
 fn qbias(b: f64, unit: f64) -> i32 {
@@ -415,21 +422,13 @@ pub fn quantize(
                     .max(l1 * 32768.0 / ACC_ROOM)
                     .max(1e-30);
                 let plain = qrow(&row, sw);
-                // The compensated row keeps the accumulator bound of the plain one.
-                let l1q = |q: &[i8]| q.iter().map(|&v| i32::from(v).unsigned_abs()).sum::<u32>();
-                let q = match &comp {
-                    Some(m) => {
-                        let q = m.round_row(&row, sw);
-                        if f64::from(l1q(&q)) * 32768.0
-                            <= ACC_ROOM.max(f64::from(l1q(&plain)) * 32768.0)
-                        {
-                            q
-                        } else {
-                            plain
-                        }
-                    }
-                    None => plain,
-                };
+                // The compensated row must keep the accumulator bound of the plain one.
+                let bound = ACC_ROOM.max(l1_i8(&plain) * 32768.0);
+                let q = comp
+                    .as_ref()
+                    .map(|m| m.round_row(&row, sw))
+                    .filter(|q| l1_i8(q) * 32768.0 <= bound)
+                    .unwrap_or(plain);
                 let cm = &conv_means[s][i];
                 let shift = if opts.bias_correction {
                     rounding_shift(&row, &q, sw, |j| cm.mean(j % c.c_in))

@@ -304,3 +304,62 @@ print(total)
     assert!(err.contains("shard-00001-signals.npy is corrupt"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn sensitivity_finds_the_toy_models_own_parameters() {
+    // The toy's HR and LV Ees biomarkers are its hr and lv_ees parameters: each depends on
+    // that parameter alone, and sweeping it over the prior (40–150 bpm, 0.5–5 mmHg/mL)
+    // moves the biomarker by exactly the range.
+    let dir = scratch("sensitivity");
+    assert!(generate(&dir, &["--n", "300"]).status.success());
+    let png = dir.join("sensitivity.png");
+    let out = Command::new(bin())
+        .args(["dataset", "sensitivity", "--json", "--plot"])
+        .arg(&png)
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let params: Vec<&str> = j["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        params,
+        ["hr", "k1", "k2", "k3", "lv_ees", "r2_scale", "c_scale"]
+    );
+    let target = |name: &str| {
+        j["targets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == name)
+            .unwrap_or_else(|| panic!("no target {name}"))
+            .clone()
+    };
+    for (name, k, sweep) in [("hr", 0, 110.0), ("lv_ees", 4, 4.5)] {
+        let t = target(name);
+        let share = |i: usize| t["unique_share"][i].as_f64().unwrap();
+        let effect = |i: usize| t["sweep_effect"][i].as_f64().unwrap();
+        assert!(share(k) > 0.999, "{name}: {t}");
+        assert!((effect(k) - sweep).abs() < 1e-6 * sweep, "{name}: {t}");
+        for i in (0..7).filter(|&i| i != k) {
+            assert!(
+                share(i).abs() < 1e-6 && effect(i).abs() < 1e-6 * sweep,
+                "{name}: {t}"
+            );
+        }
+    }
+    // Signal features are analysed too.
+    assert!(target("APW pulse pressure")["r2"].as_f64().unwrap() > 0.5);
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

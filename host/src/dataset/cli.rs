@@ -1,4 +1,4 @@
-//! `cardiotwin dataset generate | info | plot | merge`.
+//! `cardiotwin dataset generate | info | plot | sensitivity | merge`.
 
 use super::generate::{GenerateOptions, generate};
 use super::manifest::Job;
@@ -28,6 +28,19 @@ pub enum DatasetCommand {
         /// Output PNG.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Which prior parameters each biomarker and signal feature depends on over the
+    /// dataset (held-out R² of a polynomial fit, the variance share only each parameter
+    /// explains, and the signed effect of sweeping it across its prior range).
+    Sensitivity {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Also draw the unique shares as a heat map (PNG).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Merge datasets made by the jobs of a job array into a new directory.
     Merge {
@@ -153,6 +166,20 @@ pub fn run(cmd: &DatasetCommand) -> Result<()> {
         DatasetCommand::Plot { dir, out } => {
             super::plot::plot(dir, out)?;
             println!("wrote {}", out.display());
+        }
+        DatasetCommand::Sensitivity { dir, plot, json } => {
+            let s = super::sensitivity::sensitivity(dir)?;
+            if let Some(png) = plot {
+                super::plot::sensitivity_heatmap(&s, png)?;
+            }
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                super::sensitivity::print(&s);
+                if let Some(png) = plot {
+                    println!("wrote {}", png.display());
+                }
+            }
         }
         DatasetCommand::Merge { inputs, out, json } => {
             let s = super::merge::merge(inputs, out)?;

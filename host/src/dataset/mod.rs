@@ -6,6 +6,7 @@
 //! - [`npy`]: the `.npy` reader/writer.
 //! - [`manifest`], [`store`]: the manifest, shard files, atomic writes, checksums.
 //! - [`generate`]: parallel, resumable generation; [`info`], [`merge`], [`plot`].
+//! - [`sensitivity`]: which prior parameters each biomarker and signal feature depends on.
 //! - [`cli`]: `cardiotwin dataset …`.
 
 pub mod cli;
@@ -16,5 +17,6 @@ pub mod merge;
 pub mod npy;
 pub mod plot;
 pub mod prior;
+pub mod sensitivity;
 pub mod simulator;
 pub mod store;

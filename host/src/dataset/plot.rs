@@ -153,3 +153,88 @@ pub fn plot(dir: &Path, out: &Path) -> Result<()> {
         .with_context(|| format!("cannot write {}", out.display()))?;
     Ok(())
 }
+
+/// The unique variance shares of [`Sensitivity`](super::sensitivity::Sensitivity) as a
+/// heat map: one row per target, one column per parameter; the colour is the share
+/// (white 0 → dark 1; red where sweeping the parameter up raises the target, blue where
+/// it lowers it) and the text the share with the sweep's sign.
+pub fn sensitivity_heatmap(s: &super::sensitivity::Sensitivity, out: &Path) -> Result<()> {
+    register_font()?;
+    let (rows, cols) = (s.targets.len(), s.parameters.len());
+    let (label_w, head_h, cell_w, cell_h) = (250i32, 60i32, 110i32, 34i32);
+    let size = (
+        (label_w + cell_w * (cols as i32 + 1) + 20) as u32,
+        (head_h + cell_h * rows as i32 + 20) as u32,
+    );
+    let root = BitMapBackend::new(out, size).into_drawing_area();
+    let e = |e: DrawingAreaErrorKind<_>| anyhow!("{e}");
+    root.fill(&WHITE).map_err(e)?;
+    let font = ("sans-serif", 16).into_font();
+    let bold = ("sans-serif", 16).into_font().style(FontStyle::Bold);
+    let centre = |x: i32, y: i32| (x, y);
+    root.draw(&Text::new(
+        format!(
+            "variance share only each parameter explains (held-out R², degree-{} fit, {} records)",
+            s.degree,
+            s.n_fit + s.n_test
+        ),
+        centre(10, 8),
+        font.clone(),
+    ))
+    .map_err(e)?;
+    for (k, p) in s.parameters.iter().enumerate() {
+        root.draw(&Text::new(
+            p.clone(),
+            (label_w + cell_w * k as i32 + 8, head_h - 24),
+            bold.clone(),
+        ))
+        .map_err(e)?;
+    }
+    root.draw(&Text::new(
+        "R² (all)".to_string(),
+        (label_w + cell_w * cols as i32 + 8, head_h - 24),
+        bold.clone(),
+    ))
+    .map_err(e)?;
+    for (i, t) in s.targets.iter().enumerate() {
+        let y = head_h + cell_h * i as i32;
+        root.draw(&Text::new(
+            format!("{} [{}]", t.name, t.unit),
+            (10, y + 8),
+            font.clone(),
+        ))
+        .map_err(e)?;
+        for (k, (u, fx)) in t.unique_share.iter().zip(&t.sweep_effect).enumerate() {
+            let share = u.clamp(0.0, 1.0);
+            let (r, g, b) = if *fx >= 0.0 {
+                (200, 40, 40)
+            } else {
+                (40, 70, 200)
+            };
+            let mix = |c: u8| (255.0 - share.sqrt() * (255.0 - c as f64)) as u8;
+            let x = label_w + cell_w * k as i32;
+            root.draw(&Rectangle::new(
+                [(x, y), (x + cell_w - 2, y + cell_h - 2)],
+                RGBColor(mix(r), mix(g), mix(b)).filled(),
+            ))
+            .map_err(e)?;
+            let sign = if *fx < 0.0 { '−' } else { '+' };
+            let text_colour = if share > 0.3 { WHITE } else { BLACK };
+            root.draw(&Text::new(
+                format!("{sign}{share:.3}"),
+                (x + 18, y + 8),
+                font.clone().color(&text_colour),
+            ))
+            .map_err(e)?;
+        }
+        root.draw(&Text::new(
+            format!("{:.3}", t.r2),
+            (label_w + cell_w * cols as i32 + 18, y + 8),
+            font.clone(),
+        ))
+        .map_err(e)?;
+    }
+    root.present()
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(())
+}

@@ -357,6 +357,119 @@ pub fn print(s: &Sensitivity) {
     }
 }
 
+/// A unique share below this counts as "does not depend on".
+pub const NEGLIGIBLE_SHARE: f64 = 0.01;
+
+/// A biomarker whose polynomial fit explains less than this (held out) is dominated by
+/// simulator noise or structure the fit misses; dependence on it is reported as such.
+pub const WELL_EXPLAINED_R2: f64 = 0.9;
+
+/// Findings computed from the numbers (`n_biomarkers` = how many of the targets are
+/// biomarkers, the rest being signal features): parameters that no well-explained
+/// biomarker depends on, and biomarkers other than the parameters themselves that
+/// depend on one parameter alone.
+pub fn findings(s: &Sensitivity, n_biomarkers: usize) -> Vec<String> {
+    let bio = &s.targets[..n_biomarkers.min(s.targets.len())];
+    let mut out = Vec::new();
+    for (k, p) in s.parameters.iter().enumerate() {
+        let dependents: Vec<&TargetSensitivity> = bio
+            .iter()
+            .filter(|t| t.unique_share[k] >= NEGLIGIBLE_SHARE)
+            .collect();
+        if dependents.iter().any(|t| t.r2 >= WELL_EXPLAINED_R2) {
+            continue;
+        }
+        let largest = bio.iter().map(|t| t.unique_share[k]).fold(0.0f64, f64::max);
+        let through = if dependents.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " except {} (R² {}: mostly simulator noise)",
+                dependents
+                    .iter()
+                    .map(|t| t.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                dependents
+                    .iter()
+                    .map(|t| format!("{:.2}", t.r2))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        out.push(format!(
+            "No biomarker depends on {p}{through} (largest unique share {largest:.3}): what the signals say about {p} cannot sharpen the biomarkers' posterior, and uncertainty about it costs nothing."
+        ));
+    }
+    for t in bio {
+        let relevant: Vec<usize> = (0..s.parameters.len())
+            .filter(|&k| t.unique_share[k] >= NEGLIGIBLE_SHARE)
+            .collect();
+        if let [k] = relevant[..]
+            && t.r2 > 0.99
+            && t.name != s.parameters[k]
+        {
+            out.push(format!(
+                "{} is a function of {} alone (R² {:.3}, unique share {:.3}): its R² measures how well the signals identify {}.",
+                t.name, s.parameters[k], t.r2, t.unique_share[k], s.parameters[k]
+            ));
+        }
+    }
+    out
+}
+
+/// The analysis as a Markdown section (table of unique shares signed by the sweep,
+/// R², and the [`findings`]).
+pub fn markdown(s: &Sensitivity, n_biomarkers: usize, figure: Option<&str>) -> String {
+    let mut m = format!(
+        "\n## What the biomarkers depend on (dataset sensitivity)\n\n\
+         A degree-{} polynomial in the {} prior parameters, fitted on {} simulations and \
+         scored on {} others (`cardiotwin dataset sensitivity`). Each cell is the variance \
+         share only that parameter explains (R² with all parameters minus R² without it), \
+         signed by the direction of its average effect across the prior range.\n\n",
+        s.degree,
+        s.parameters.len(),
+        s.n_fit,
+        s.n_test
+    );
+    if let Some(f) = figure {
+        m.push_str(&format!("![sensitivity]({f})\n\n"));
+    }
+    m.push_str("| target | R² |");
+    for p in &s.parameters {
+        m.push_str(&format!(" {p} |"));
+    }
+    m.push_str("\n|---|---|");
+    m.push_str(&"---|".repeat(s.parameters.len()));
+    m.push('\n');
+    for t in &s.targets {
+        m.push_str(&format!("| {} [{}] | {:.3} |", t.name, t.unit, t.r2));
+        for (u, e) in t.unique_share.iter().zip(&t.sweep_effect) {
+            let share = u.max(0.0);
+            if share < NEGLIGIBLE_SHARE {
+                m.push_str(" · |");
+            } else {
+                m.push_str(&format!(
+                    " {}{share:.2} |",
+                    if *e < 0.0 { '−' } else { '+' }
+                ));
+            }
+        }
+        m.push('\n');
+    }
+    m.push_str(&format!(
+        "\n· = below {NEGLIGIBLE_SHARE}. The first {n_biomarkers} rows are the biomarkers, the rest signal features.\n"
+    ));
+    let f = findings(s, n_biomarkers);
+    if !f.is_empty() {
+        m.push('\n');
+        for line in f {
+            m.push_str(&format!("- {line}\n"));
+        }
+    }
+    m
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -441,5 +554,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("prior range of a is empty"), "{e}");
+    }
+
+    #[test]
+    fn findings_name_unused_parameters_and_single_parameter_biomarkers() {
+        let names: Vec<String> = ["a", "b", "c"].iter().map(|s| s.to_string()).collect();
+        let bounds = vec![(0.0, 1.0); 3];
+        let params = uniform(600, 3, 3);
+        let only_a: Vec<f64> = params.iter().map(|p| 2.0 * p[0]).collect();
+        let a_and_b: Vec<f64> = params.iter().map(|p| p[0] * p[1]).collect();
+        let feature: Vec<f64> = params.iter().map(|p| p[2]).collect();
+        let targets = vec![
+            ("x".to_string(), "u".to_string(), only_a),
+            ("y".to_string(), "u".to_string(), a_and_b),
+            ("feature".to_string(), "u".to_string(), feature),
+        ];
+        let s = analyse(&names, &bounds, &params, &targets).expect("analysis");
+        // c drives only the signal feature, which is not a biomarker.
+        let f = findings(&s, 2);
+        assert_eq!(f.len(), 2, "{f:?}");
+        assert!(f[0].starts_with("No biomarker depends on c "), "{f:?}");
+        assert!(f[1].starts_with("x is a function of a alone"), "{f:?}");
+        let md = markdown(&s, 2, Some("sensitivity.png"));
+        assert!(md.contains("| x [u] | 1.000 | +0.9"), "{md}");
+        assert!(
+            md.contains("| feature [u] | 1.000 | · | · | +1.00 |"),
+            "{md}"
+        );
+        assert!(md.contains("![sensitivity](sensitivity.png)"));
     }
 }

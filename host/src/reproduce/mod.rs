@@ -11,6 +11,8 @@
 //!                 its own ppg+apw+bcg model is the one exported)
 //!   export/       cardiotwin export-model: device.ctm + device.card.json (int8 weights,
 //!                 float-vs-quantised fidelity on the test set, appended to report.md)
+//!   eval/sensitivity.{png,json}  cardiotwin dataset sensitivity: which prior parameters
+//!                 each biomarker depends on (appended to report.md)
 //!   stages.json   wall time of each stage in the invocation that ran it
 //! ```
 //!
@@ -546,6 +548,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     ctx.stages = stages.stages.clone();
     let report = crate::eval::report::write_report(&eval_dir, &ev, &ctx)?;
     append_export_section(&report, &card)?;
+    append_sensitivity_section(&report, &dataset, &eval_dir)?;
     print!("{}", crate::eval::cli::table(&ev.summary));
     print!("{}", fidelity::table(&card.fidelity));
     for s in &stages.stages {
@@ -559,6 +562,27 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     }
     println!("report: {}", report.display());
     Ok(())
+}
+
+/// Appends what the biomarkers depend on over the dataset
+/// ([`crate::dataset::sensitivity`]): its table, heat map (`sensitivity.png`) and JSON
+/// (`sensitivity.json`) next to the report.
+fn append_sensitivity_section(report: &Path, dataset: &Path, eval_dir: &Path) -> Result<()> {
+    use crate::dataset::sensitivity;
+    use std::io::Write;
+    let s = sensitivity::sensitivity(dataset)
+        .with_context(|| format!("reproduce: sensitivity of {}", dataset.display()))?;
+    let png = eval_dir.join("sensitivity.png");
+    crate::dataset::plot::sensitivity_heatmap(&s, &png)?;
+    crate::eval::evaluate::write_json(&eval_dir.join("sensitivity.json"), &s)?;
+    let n_biomarkers = crate::dataset::simulator::BIOMARKERS.len();
+    let text = sensitivity::markdown(&s, n_biomarkers, Some("sensitivity.png"));
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(report)
+        .with_context(|| format!("cannot append to {}", report.display()))?;
+    f.write_all(text.as_bytes())
+        .with_context(|| format!("cannot write {}", report.display()))
 }
 
 /// Appends the exported model's float-vs-quantised table to the report.

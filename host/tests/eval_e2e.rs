@@ -215,6 +215,13 @@ fn reproduce_runs_and_reuses_stages() {
     let report = std::fs::read_to_string(out.join("eval/report.md")).expect("report");
     assert!(report.contains("## Stage times"));
     assert!(report.contains("## Exported device model"));
+    // What the biomarkers depend on: the toy's HR biomarker is its hr parameter.
+    assert!(
+        report.contains("## What the biomarkers depend on"),
+        "{report}"
+    );
+    assert!(report.contains("| hr [bpm] | 1.000 | +0.9"), "{report}");
+    assert!(out.join("eval/sensitivity.png").is_file());
     // A different plan in the same directory is refused, naming the stage.
     let bad = Command::new(bin())
         .args([

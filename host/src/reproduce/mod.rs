@@ -570,13 +570,23 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
 fn append_sensitivity_section(report: &Path, dataset: &Path, eval_dir: &Path) -> Result<()> {
     use crate::dataset::sensitivity;
     use std::io::Write;
-    let s = sensitivity::sensitivity(dataset)
-        .with_context(|| format!("reproduce: sensitivity of {}", dataset.display()))?;
-    let png = eval_dir.join("sensitivity.png");
-    crate::dataset::plot::sensitivity_heatmap(&s, &png)?;
-    crate::eval::evaluate::write_json(&eval_dir.join("sensitivity.json"), &s)?;
-    let n_biomarkers = crate::dataset::simulator::BIOMARKERS.len();
-    let text = sensitivity::markdown(&s, n_biomarkers, Some("sensitivity.png"));
+    // A dataset too small for the analysis leaves the reason in the report, not a
+    // failed pipeline.
+    let text = match sensitivity::sensitivity(dataset) {
+        Ok(s) => {
+            let png = eval_dir.join("sensitivity.png");
+            crate::dataset::plot::sensitivity_heatmap(&s, &png)?;
+            crate::eval::evaluate::write_json(&eval_dir.join("sensitivity.json"), &s)?;
+            let n_biomarkers = crate::dataset::simulator::BIOMARKERS.len();
+            sensitivity::markdown(&s, n_biomarkers, Some("sensitivity.png"))
+        }
+        Err(e) => {
+            eprintln!("reproduce: no sensitivity section: {e:#}");
+            format!(
+                "\n## What the biomarkers depend on (dataset sensitivity)\n\nNot computed: {e:#}\n"
+            )
+        }
+    };
     let mut f = std::fs::OpenOptions::new()
         .append(true)
         .open(report)

@@ -184,6 +184,55 @@ fn biomarkers_move_with_their_parameters() {
     assert!(fast_hr[1] > b0[1] && sv1 < sv0);
 }
 
+/// Issue #4 item 9 over the prior, not only at the baseline: for prior samples (seed 3,
+/// the first six), the same θ with one parameter at the bottom and the top of its range.
+/// The 1D tree's pulse pressure against c_scale is the known deviation below.
+#[test]
+fn biomarkers_move_with_their_parameters_over_the_prior() {
+    use cardiotwin::dataset::prior::Prior;
+    let prior = Prior::paper();
+    for i in 0..6 {
+        let theta = Theta::from_slice(&prior.sample(3, i)).unwrap();
+        let b = |t: Theta| run(&t).biomarkers;
+        let (weak, strong) = (
+            b(Theta {
+                lv_ees: 0.8,
+                ..theta
+            }),
+            b(Theta {
+                lv_ees: 4.7,
+                ..theta
+            }),
+        );
+        assert!(
+            strong[9] > weak[9] + 15.0,
+            "sample {i}: LV EF {} (Ees 0.8) vs {} (4.7)",
+            weak[9],
+            strong[9]
+        );
+        let (low, high) = (
+            b(Theta {
+                r2_scale: 0.95,
+                ..theta
+            }),
+            b(Theta {
+                r2_scale: 1.95,
+                ..theta
+            }),
+        );
+        println!(
+            "prior sample 3:{i}: LV EF {:.1} -> {:.1} % (Ees 0.8 -> 4.7), SVR {:.0} -> {:.0} (r2_scale 0.95 -> 1.95)",
+            weak[9], strong[9], low[7], high[7]
+        );
+        assert!(
+            high[7] > 1.4 * low[7],
+            "sample {i}: SVR {} (r2_scale 0.95) vs {} (1.95)",
+            low[7],
+            high[7]
+        );
+    }
+}
+
 #[test]
 fn the_prior_corners_simulate() {
     // Slow and fast hearts, soft and stiff walls, weak and strong LV.
@@ -254,7 +303,7 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
 }
 
 #[test]
-#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (46.0 / 46.6 / 47.3 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; impedance-matched R1 still gives 43.4 / 43.3 / 43.7"]
+#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (46.0 / 46.6 / 47.3 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; impedance-matched R1 still gives 43.4 / 43.3 / 43.7; over the prior (seed 7 samples 0-11, quick, c_scale 0.6 -> 1.8) the aortic pulse pressure (2.6-21 mmHg there) changes by -0.05 mmHg on average and falls in only 7 of 12"]
 fn higher_peripheral_compliance_lowers_pulse_pressure() {
     let base = Theta::baseline();
     let pp = |c_scale: f64| ptp(trace(&run(&Theta { c_scale, ..base }), 0));

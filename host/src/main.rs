@@ -23,7 +23,7 @@ enum Command {
     Bench(cardiotwin::sim::cli::BenchArgs),
     /// One closed-loop 0D-1D simulation: signals, traces and biomarkers (CSV, JSON, PNG).
     Simulate(cardiotwin::closedloop::cli::SimulateArgs),
-    /// Simulation datasets: generate, info, plot, merge.
+    /// Simulation datasets: generate, info, plot, sensitivity, merge.
     #[command(subcommand)]
     Dataset(cardiotwin::dataset::cli::DatasetCommand),
     /// Train neural posterior estimators (CNN embedding + MAF) for signal combinations
@@ -46,7 +46,21 @@ enum Command {
     Infer(cardiotwin::infer_cmd::InferArgs),
 }
 
+/// A closed stdout (`cardiotwin … | head`) ends the process quietly, as it does for
+/// other Unix tools, instead of panicking in `println!`: Rust starts programs with
+/// SIGPIPE ignored.
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: resets one signal's disposition to the default, at the start of `main`
+    // before any other thread exists; no handler is installed.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> std::process::ExitCode {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),

@@ -361,5 +361,28 @@ fn sensitivity_finds_the_toy_models_own_parameters() {
     assert!(target("APW pulse pressure")["r2"].as_f64().unwrap() > 0.5);
     let bytes = std::fs::read(&png).unwrap();
     assert!(bytes.starts_with(b"\x89PNG"));
+
+    // A reader that closes the pipe early (`… | head`) ends the command quietly: no
+    // panic from `println!`. The read end is closed before the analysis has printed.
+    let mut child = Command::new(bin())
+        .args(["dataset", "sensitivity"])
+        .arg(&dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert!(
+            out.status.success() || out.status.signal() == Some(13),
+            "{:?}: {err}",
+            out.status
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -380,11 +380,11 @@ pub fn findings(s: &Sensitivity, n_biomarkers: usize) -> Vec<String> {
             continue;
         }
         let largest = bio.iter().map(|t| t.unique_share[k]).fold(0.0f64, f64::max);
-        let through = if dependents.is_empty() {
+        let noise = if dependents.is_empty() {
             String::new()
         } else {
             format!(
-                " except {} (R² {}: mostly simulator noise)",
+                "; only {}, whose fit R² of {} says {} mostly simulator noise",
                 dependents
                     .iter()
                     .map(|t| t.name.as_str())
@@ -394,11 +394,16 @@ pub fn findings(s: &Sensitivity, n_biomarkers: usize) -> Vec<String> {
                     .iter()
                     .map(|t| format!("{:.2}", t.r2))
                     .collect::<Vec<_>>()
-                    .join(", ")
+                    .join(", "),
+                if dependents.len() == 1 {
+                    "it is"
+                } else {
+                    "they are"
+                }
             )
         };
         out.push(format!(
-            "No biomarker depends on {p}{through} (largest unique share {largest:.3}): what the signals say about {p} cannot sharpen the biomarkers' posterior, and uncertainty about it costs nothing."
+            "No biomarker depends on {p} (largest unique share {largest:.3}{noise}): what the signals say about {p} cannot sharpen the biomarkers' posterior, and uncertainty about it costs nothing."
         ));
     }
     for t in bio {

@@ -42,6 +42,16 @@
 //! uniform 0.5, 1.06 s graded 0.7, 1.25 s graded 0.6, which gave 2.12, 1.91, 2.52 and
 //! 1.64 %). Halving the Courant number instead made it worse (3.20 → 3.52 %).
 //!
+//! `paper` is itself not grid-converged to the 2 % the fast-vs-paper bound asks for on
+//! the high-HR samples where `fast` misses it. Against a uniform dx 0.025 cm run (Courant
+//! 0.9) of prior seed 2026 samples 4 (HR 144) and 12 (HR 121), the APW NRMS is: uniform
+//! dx 0.05 1.35 / 1.73 %, dx 0.1 with the CFL step 1.76 / 2.50 %, `paper` (dx 0.1, dt
+//! 1e-5 s) 1.78 / 2.63 %, `fast` 2.86 / 2.79 %. The APW converges slowly in dx there
+//! (steep fronts at valve closure under Lax–Wendroff), so `fast` and `paper` are two
+//! solutions with errors of the same size, and their 2.1–2.6 % difference is not `fast`'s
+//! error alone. Neither a second-order characteristic foot at the vessel ends nor a
+//! trapezoidal aortic valve changed the APW by more than 0.01 %.
+//!
 //! `paper` starts from `fast`'s periodic state, resampled onto its grid: its 30 cycles
 //! are the paper's way to reach periodic steady state (Methods), and from the default
 //! initial state they do not for long peripheral time constants — 30 plain cycles on

@@ -1,6 +1,7 @@
 //! `cardiotwin dataset …` end to end, on the toy preset: killed and resumed runs equal an
 //! uninterrupted one, job-array shards merge into the single-machine dataset byte for
-//! byte, a flipped byte is detected, NumPy reads the arrays, the plot renders.
+//! byte, a flipped byte is detected, NumPy reads the arrays, the plot renders, the
+//! sensitivity analysis finds the toy's own parameters.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -32,6 +33,16 @@ fn generate(out: &Path, extra: &[&str]) -> std::process::Output {
     generate_command(out, extra)
         .output()
         .expect("run cardiotwin")
+}
+
+/// Stdout of a finished command as JSON, after checking that it succeeded.
+fn json_of(out: std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
 }
 
 fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
@@ -105,13 +116,7 @@ fn killed_runs_resume_to_exactly_the_uninterrupted_dataset() {
         kills >= 3,
         "only {kills} runs were killed mid-way; the test proves nothing"
     );
-    let out = generate(&resumed, &["--n", n, "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = json_of(generate(&resumed, &["--n", n, "--json"]));
     assert_eq!(j["complete"], true);
     assert!(
         j["shards_resumed"].as_u64().unwrap() > 0,
@@ -223,17 +228,13 @@ fn job_array_shards_merge_into_the_single_machine_dataset() {
 fn info_detects_a_flipped_byte_and_numpy_reads_the_arrays() {
     let dir = scratch("info");
     assert!(generate(&dir, &["--n", "250"]).status.success());
-    let out = Command::new(bin())
-        .args(["dataset", "info", "--json"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = json_of(
+        Command::new(bin())
+            .args(["dataset", "info", "--json"])
+            .arg(&dir)
+            .output()
+            .unwrap(),
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["done"], 250);
     assert_eq!(j["verified_files"], 15);
     assert!(j["bytes_per_simulation"].as_f64().unwrap() > 51_200.0);
@@ -313,18 +314,14 @@ fn sensitivity_finds_the_toy_models_own_parameters() {
     let dir = scratch("sensitivity");
     assert!(generate(&dir, &["--n", "300"]).status.success());
     let png = dir.join("sensitivity.png");
-    let out = Command::new(bin())
-        .args(["dataset", "sensitivity", "--json", "--plot"])
-        .arg(&png)
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = json_of(
+        Command::new(bin())
+            .args(["dataset", "sensitivity", "--json", "--plot"])
+            .arg(&png)
+            .arg(&dir)
+            .output()
+            .unwrap(),
     );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let params: Vec<&str> = j["parameters"]
         .as_array()
         .unwrap()

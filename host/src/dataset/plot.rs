@@ -171,14 +171,13 @@ pub fn sensitivity_heatmap(s: &super::sensitivity::Sensitivity, out: &Path) -> R
     root.fill(&WHITE).map_err(e)?;
     let font = ("sans-serif", 16).into_font();
     let bold = ("sans-serif", 16).into_font().style(FontStyle::Bold);
-    let centre = |x: i32, y: i32| (x, y);
     root.draw(&Text::new(
         format!(
             "variance share only each parameter explains (held-out R², degree-{} fit, {} records)",
             s.degree,
             s.n_fit + s.n_test
         ),
-        centre(10, 8),
+        (10, 8),
         font.clone(),
     ))
     .map_err(e)?;

@@ -112,34 +112,43 @@ fn partial(c: &DVector<f64>, terms: &[Vec<u8>], x: &[f64], k: usize) -> f64 {
         .sum()
 }
 
-struct Fit {
-    coef: DVector<f64>,
+/// One set of polynomial terms on the fixed fitting and scoring records: the SVD of the
+/// fitting design and the scoring design are shared by every target.
+struct Basis {
     terms: Vec<Vec<u8>>,
+    svd: nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>,
+    test: DMatrix<f64>,
 }
 
-fn fit(x: &[Vec<f64>], y: &[f64], terms: Vec<Vec<u8>>) -> Result<Fit> {
-    let a = design(x, &terms);
-    let b = DVector::from_column_slice(y);
-    let coef = a
-        .svd(true, true)
-        .solve(&b, 1e-12)
-        .map_err(|e| anyhow::anyhow!("least squares: {e}"))?;
-    Ok(Fit { coef, terms })
-}
+impl Basis {
+    fn new(x_fit: &[Vec<f64>], x_test: &[Vec<f64>], terms: Vec<Vec<u8>>) -> Self {
+        Self {
+            svd: design(x_fit, &terms).svd(true, true),
+            test: design(x_test, &terms),
+            terms,
+        }
+    }
 
-fn r2(f: &Fit, x: &[Vec<f64>], y: &[f64]) -> f64 {
-    let pred = design(x, &f.terms) * &f.coef;
-    let mean = y.iter().sum::<f64>() / y.len() as f64;
-    let ss_tot: f64 = y.iter().map(|v| (v - mean).powi(2)).sum();
-    let ss_res: f64 = y
-        .iter()
-        .zip(pred.iter())
-        .map(|(v, p)| (v - p).powi(2))
-        .sum();
-    if ss_tot <= 0.0 {
-        f64::NAN
-    } else {
-        1.0 - ss_res / ss_tot
+    /// Least-squares coefficients for `y_fit` and their held-out R² on `y_test`.
+    fn fit(&self, y_fit: &[f64], y_test: &[f64]) -> Result<(DVector<f64>, f64)> {
+        let coef = self
+            .svd
+            .solve(&DVector::from_column_slice(y_fit), 1e-12)
+            .map_err(|e| anyhow::anyhow!("least squares: {e}"))?;
+        let pred = &self.test * &coef;
+        let mean = y_test.iter().sum::<f64>() / y_test.len() as f64;
+        let ss_tot: f64 = y_test.iter().map(|v| (v - mean).powi(2)).sum();
+        let ss_res: f64 = y_test
+            .iter()
+            .zip(pred.iter())
+            .map(|(v, p)| (v - p).powi(2))
+            .sum();
+        let r2 = if ss_tot <= 0.0 {
+            f64::NAN
+        } else {
+            1.0 - ss_res / ss_tot
+        };
+        Ok((coef, r2))
     }
 }
 
@@ -187,6 +196,13 @@ pub fn analyse(
         .collect();
     let (x_fit, x_test) = scaled.split_at(n_fit);
     let all_terms = monomials(d, degree);
+    let full = Basis::new(x_fit, x_test, all_terms.clone());
+    let without: Vec<Basis> = (0..d)
+        .map(|k| {
+            let terms = all_terms.iter().filter(|t| t[k] == 0).cloned().collect();
+            Basis::new(x_fit, x_test, terms)
+        })
+        .collect();
     let mut out = Vec::with_capacity(targets.len());
     for (name, unit, y) in targets {
         if y.len() != n {
@@ -196,19 +212,17 @@ pub fn analyse(
             bail!("sensitivity: {name} has non-finite values");
         }
         let (y_fit, y_test) = y.split_at(n_fit);
-        let full = fit(x_fit, y_fit, all_terms.clone())?;
-        let r2_all = r2(&full, x_test, y_test);
-        let mut r2_without = Vec::with_capacity(d);
-        for k in 0..d {
-            let terms: Vec<Vec<u8>> = all_terms.iter().filter(|t| t[k] == 0).cloned().collect();
-            r2_without.push(r2(&fit(x_fit, y_fit, terms)?, x_test, y_test));
-        }
+        let (coef, r2_all) = full.fit(y_fit, y_test)?;
+        let r2_without = without
+            .iter()
+            .map(|b| b.fit(y_fit, y_test).map(|(_, r2)| r2))
+            .collect::<Result<Vec<_>>>()?;
         // d/dθ = d/dx · 2/width, so the sweep over the width is 2 × mean ∂f/∂x.
         let sweep_effect = (0..d)
             .map(|k| {
                 2.0 * x_test
                     .iter()
-                    .map(|x| partial(&full.coef, &full.terms, x, k))
+                    .map(|x| partial(&coef, &full.terms, x, k))
                     .sum::<f64>()
                     / n_test as f64
             })

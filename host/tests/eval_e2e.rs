@@ -118,6 +118,7 @@ fn evaluate_a_toy_run() {
         let mace = co["mace_mean"].as_f64().expect("mace is a number");
         assert!((0.0..=0.5).contains(&mace), "MACE {mace}");
         assert!(co["width90_median"].as_f64().expect("width") > 0.0);
+        assert!(co["r2_median_mean"].as_f64().is_some(), "{co}");
     }
     // Per-model metrics: the test set is the split's, and 60 draws were used.
     let split = read_json(&runp.join("split.json"));
@@ -128,6 +129,8 @@ fn evaluate_a_toy_run() {
     assert!(report.contains("Table 2") && report.contains("paper 0.0518±0.0337"));
     assert!(report.contains("Table 3") && report.contains("paper 0.935±0.019"));
     assert!(report.contains("## Findings"));
+    assert!(report.contains("| ppg+apw+bcg | "), "{report}");
+    assert!(report.contains("R² of the posterior median"), "{report}");
     // JSON output and reuse of the per-model results (same numbers).
     let json: serde_json::Value = serde_json::from_str(&run(&[
         "evaluate",

@@ -227,6 +227,39 @@ fn r2_known_cases() {
 }
 
 #[test]
+fn posterior_median_r2_follows_the_posterior_centre() {
+    let post_var = SIGMA * SIGMA / (1.0 + SIGMA * SIGMA);
+    // Centre shifted by one posterior sd: the squared error is the posterior variance
+    // plus the shift², R² = 1 − 2·σ²/(1 + σ²) = 0.34 (the width does not matter).
+    for (scale, shift, want) in [
+        (1.0, 0.0, 1.0 - post_var),
+        (2.0, 0.0, 1.0 - post_var),
+        (1.0, 1.0, 1.0 - 2.0 * post_var),
+    ] {
+        let (s, truth) = gaussian_case(scale, shift, 21);
+        let med = metrics::posterior_median(&s);
+        assert_eq!(med.len(), N * D);
+        for v in r2(&med, &truth, D) {
+            assert!(
+                (v - want).abs() < 0.04,
+                "scale {scale} shift {shift}: median R² {v}, expected {want:.3}"
+            );
+        }
+    }
+    // Non-finite draws are skipped; none at all gives NaN.
+    let s = Samples {
+        n_obs: 2,
+        n_samples: 3,
+        dim: 1,
+        theta: vec![1.0, f64::NAN, 3.0, f64::NAN, f64::NAN, f64::NAN],
+        log_prob: vec![0.0; 6],
+    };
+    let med = metrics::posterior_median(&s);
+    assert_eq!(med[0], 2.0);
+    assert!(med[1].is_nan());
+}
+
+#[test]
 fn sbc_is_uniform_for_the_exact_posterior_only() {
     let (s, truth) = gaussian_case(1.0, 0.0, 6);
     for r in sbc_ranks(&s, &truth) {
@@ -333,6 +366,15 @@ fn compute_metrics_bundles_the_pieces() {
     // Var(mean)/Var(θ) = 1/(1 + σ²) = 0.67.
     for v in &m.r2 {
         assert!((v - 1.0 / (1.0 + SIGMA * SIGMA)).abs() < 0.06, "R² {v}");
+    }
+    // The median of the same draws estimates the mean with sd 0.57/√400 = 0.03 (vs.
+    // the posterior sd 0.57): R² within 0.03 of 0.67 and above the mode's.
+    for (v, mode) in m.r2_median.iter().zip(&m.r2) {
+        assert!(
+            (v - 1.0 / (1.0 + SIGMA * SIGMA)).abs() < 0.03,
+            "median R² {v}"
+        );
+        assert!(v > mode, "median R² {v} not above the mode's {mode}");
     }
     // A constant biomarker gets no MACE and is left out of the overall one.
     let m = compute_metrics(

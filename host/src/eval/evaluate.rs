@@ -28,7 +28,7 @@ use std::time::Instant;
 /// Test cases per sampling call.
 pub const SAMPLE_CHUNK: usize = 32;
 /// Version of the per-model `metrics.json` (bumped when its content changes).
-pub const METRICS_VERSION: u32 = 1;
+pub const METRICS_VERSION: u32 = 2;
 
 /// Options of [`evaluate_run`].
 #[derive(Debug, Clone)]
@@ -98,6 +98,12 @@ pub struct Metrics {
     /// Squared Pearson correlation of mode and truth.
     #[serde(with = "nan::vec")]
     pub r2_pearson: Vec<f64>,
+    /// Coefficient of determination of the marginal posterior median, per biomarker:
+    /// a diagnostic beside the paper's mode (the highest-density draw is a noisy point
+    /// estimate where the flow's density is sharply peaked). Empty in files written
+    /// before it existed.
+    #[serde(default, with = "nan::vec")]
+    pub r2_median: Vec<f64>,
     /// Mean of the finite `r2`.
     #[serde(with = "nan")]
     pub r2_overall: f64,
@@ -169,6 +175,7 @@ pub fn compute_metrics(
     let mode = samples.mode();
     let r2 = metrics::r2(&mode, truth, d);
     let r2_pearson = metrics::r2_pearson(&mode, truth, d);
+    let r2_median = metrics::r2(&metrics::posterior_median(samples), truth, d);
     let width90 = metrics::interval_widths(samples, 0.9);
     let ranks = metrics::sbc_ranks(samples, truth);
     let sbc_hist: Vec<Vec<u64>> = ranks
@@ -219,6 +226,7 @@ pub fn compute_metrics(
         coverage_bias,
         r2,
         r2_pearson,
+        r2_median,
         width90,
         mode,
         sbc_hist,
@@ -282,6 +290,10 @@ pub struct BiomarkerSummary {
     /// Mean squared correlation.
     #[serde(with = "nan")]
     pub r2_pearson_mean: f64,
+    /// Mean over seeds of the posterior median's R² (NaN for models evaluated before
+    /// it existed).
+    #[serde(default = "nan::missing", with = "nan")]
+    pub r2_median_mean: f64,
     /// Mean over seeds of the mean 90 % width.
     #[serde(with = "nan")]
     pub width90_mean: f64,
@@ -698,6 +710,10 @@ pub fn summarise(models: &[ModelMetrics]) -> Vec<ComboSummary> {
                         r2_mean,
                         r2_std,
                         r2_pearson_mean: metrics::mean_sd(&col(&|m| m.r2_pearson[j])).0,
+                        r2_median_mean: metrics::mean_sd(&col(&|m| {
+                            m.r2_median.get(j).copied().unwrap_or(f64::NAN)
+                        }))
+                        .0,
                         width90_mean: metrics::mean_sd(&col(&|m| m.width90_mean[j])).0,
                         width90_median: metrics::mean_sd(&col(&|m| m.width90_median[j])).0,
                         contraction: metrics::mean_sd(&col(&|m| m.contraction[j])).0,
@@ -784,12 +800,12 @@ pub fn write_summary(out: &Path, s: &Summary) -> Result<()> {
         }
     };
     let mut csv = String::from(
-        "combo,biomarker,unit,seeds,mace_mean,mace_std,mace_level_sd,coverage_bias,r2_mean,r2_std,r2_pearson_mean,width90_mean,width90_median,contraction,sbc_p,multimodal_fraction,tarp_mean,tarp_std\n",
+        "combo,biomarker,unit,seeds,mace_mean,mace_std,mace_level_sd,coverage_bias,r2_mean,r2_std,r2_pearson_mean,width90_mean,width90_median,contraction,sbc_p,multimodal_fraction,tarp_mean,tarp_std,r2_median_mean\n",
     );
     for c in &s.combos {
         for (k, b) in c.biomarkers.iter().zip(&c.per_biomarker) {
             csv.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},,\n",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},,,{}\n",
                 c.combo,
                 k,
                 b.unit,
@@ -806,10 +822,11 @@ pub fn write_summary(out: &Path, s: &Summary) -> Result<()> {
                 f(b.contraction),
                 f(b.sbc_p),
                 f(b.multimodal_fraction),
+                f(b.r2_median_mean),
             ));
         }
         csv.push_str(&format!(
-            "{},all,,{},{},{},,,{},{},,,,{},,{},{},{}\n",
+            "{},all,,{},{},{},,,{},{},,,,{},,{},{},{},\n",
             c.combo,
             c.seeds,
             f(c.mace_mean),

@@ -8,7 +8,8 @@
 //!   linear interpolation between order statistics, NumPy's default); [`mace`] is the
 //!   mean of |Ĉ(c) − c| over the levels (paper §II.H, K = 9).
 //! - [`r2`]: coefficient of determination 1 − SS_res/SS_tot of a point estimate (the
-//!   highest-density draw, [`Samples::mode`]); [`r2_pearson`]: squared correlation.
+//!   highest-density draw, [`Samples::mode`]; or, as a diagnostic, the marginal
+//!   [`posterior_median`]); [`r2_pearson`]: squared correlation.
 //! - [`interval_widths`]: width of the central c-interval per case.
 //! - [`sbc_ranks`], [`rank_histogram`], [`chi_square_uniform`]: simulation-based
 //!   calibration (Talts et al. 2018) with a χ² uniformity test.
@@ -136,6 +137,18 @@ pub fn median(v: &[f64]) -> f64 {
     let mut f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     f.sort_by(f64::total_cmp);
     quantile_sorted(&f, 0.5)
+}
+
+/// Marginal posterior median of each observation and biomarker (finite draws only;
+/// NaN where there are none), `[obs][dim]` flat.
+pub fn posterior_median(samples: &Samples) -> Vec<f64> {
+    let mut out = Vec::with_capacity(samples.n_obs * samples.dim);
+    for i in 0..samples.n_obs {
+        for j in 0..samples.dim {
+            out.push(quantile_sorted(&sorted_marginal(samples, i, j), 0.5));
+        }
+    }
+    out
 }
 
 /// Coefficient of determination per biomarker, `1 − Σ(ŷ − y)² / Σ(y − ȳ)²`, for point

@@ -273,6 +273,45 @@ fn agreement(s: &Summary, paper: &PaperResults, t: Table) -> Agreement {
     a
 }
 
+/// The posterior median's R² beside the mode's, per combination: how much of the
+/// R² gap is the point estimate rather than the posterior. Skipped for summaries of
+/// models evaluated before the median was recorded.
+fn median_vs_mode(r: &mut String, s: &Summary) {
+    if !s
+        .combos
+        .iter()
+        .flat_map(|c| &c.per_biomarker)
+        .any(|b| b.r2_median_mean.is_finite())
+    {
+        return;
+    }
+    r.push_str("### R² of the posterior median (a diagnostic the paper lacks)\n\nThe mode above is the paper's point estimate: the draw with the highest model density. Where the flow's density is sharply peaked, which draw that is depends on the peaks more than on the bulk of the posterior, so the mode scatters more than the posterior's centre. The marginal median of the same draws:\n\n| combo | mean R² (mode) | mean R² (median) | R² ≥ 0.9 (mode) | R² ≥ 0.9 (median) | median higher on |\n|---|---|---|---|---|---|\n");
+    for c in &s.combos {
+        let pairs: Vec<(f64, f64)> = c
+            .per_biomarker
+            .iter()
+            .map(|b| (b.r2_mean, b.r2_median_mean))
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .collect();
+        if pairs.is_empty() {
+            continue;
+        }
+        let n = pairs.len() as f64;
+        let _ = writeln!(
+            r,
+            "| {} | {:.3} | {:.3} | {} | {} | {} of {} |",
+            c.combo,
+            pairs.iter().map(|p| p.0).sum::<f64>() / n,
+            pairs.iter().map(|p| p.1).sum::<f64>() / n,
+            pairs.iter().filter(|p| p.0 >= 0.9).count(),
+            pairs.iter().filter(|p| p.1 >= 0.9).count(),
+            pairs.iter().filter(|p| p.1 > p.0).count(),
+            pairs.len()
+        );
+    }
+    r.push_str("\nPer biomarker: `r2_median_mean` in `summary.csv` and `summary.json`.\n\n");
+}
+
 fn findings(out: &mut String, ev: &RunEvaluation, paper: &PaperResults) {
     let s = &ev.summary;
     let Some(first) = s.combos.first() else {
@@ -615,6 +654,7 @@ pub fn write_report(out: &Path, ev: &RunEvaluation, ctx: &ReportContext) -> Resu
     r.push_str("\n![MACE](mace_bars.png)\n\n## Table 3 — R² of the posterior mode (highest-density draw) vs truth\n\n");
     side_by_side(&mut r, s, &paper, Table::R2);
     r.push_str("\nR² here is the coefficient of determination 1 − SS_res/SS_tot. The squared correlation (what a regression line gives) is in `summary.csv` (`r2_pearson_mean`); it is never lower.\n\n![R²](r2_bars.png)\n\n");
+    median_vs_mode(&mut r, s);
     r.push_str("## Figure 3 — coverage curves\n\n![Fig. 3](fig3_coverage.png)\n\nAll 13 biomarkers in the same layout: [fig3_coverage_all.png](fig3_coverage_all.png); every combination (bcg alone included) per biomarker: [coverage_by_combo.png](coverage_by_combo.png).\n\n");
     r.push_str("## Figure 4 — 90 % credible-interval widths\n\n![Fig. 4](fig4_widths.png)\n\n| biomarker | unit |");
     for c in &s.combos {

@@ -303,6 +303,24 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
 }
 
 #[test]
+#[ignore = "known deviation: ejection is about half as long and twice as vigorous as in a resting adult (quick baseline: mean LVET 167 ms vs Weissler's 413 - 1.7 HR = 286 ms, peak aortic flow 1049 mL/s for a 93 mL stroke volume); Set A's T_vc is part of it, the missing internal resistance of the time-varying elastance the rest (host/src/circulation/activation.rs)"]
+fn ejection_lasts_as_long_as_in_a_resting_adult() {
+    let r = run(&Theta::baseline());
+    let q = trace(&r, 1);
+    // Mean ejection time per beat: samples with forward aortic-valve flow over the
+    // record, times the sample interval, over the beats the record holds.
+    let dt = 10.24 / SIGNAL_SAMPLES as f64;
+    let beats = 10.24 * 75.0 / 60.0;
+    let lvet_ms = 1e3 * dt * q.iter().filter(|&&v| v > 1.0).count() as f64 / beats;
+    let weissler_ms = 413.0 - 1.7 * 75.0;
+    let peak = q.iter().fold(0.0f32, |a, &v| a.max(v));
+    assert!(
+        (lvet_ms - weissler_ms).abs() <= 0.2 * weissler_ms && peak <= 700.0,
+        "LVET {lvet_ms:.0} ms (Weissler {weissler_ms:.0}), peak aortic flow {peak:.0} mL/s"
+    );
+}
+
+#[test]
 #[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (46.0 / 46.6 / 47.3 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; impedance-matched R1 still gives 43.4 / 43.3 / 43.7; over the prior (seed 7 samples 0-11, quick, c_scale 0.6 -> 1.8) the aortic pulse pressure (2.6-21 mmHg there) changes by -0.05 mmHg on average and falls in only 7 of 12"]
 fn higher_peripheral_compliance_lowers_pulse_pressure() {
     let base = Theta::baseline();

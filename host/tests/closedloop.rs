@@ -1,6 +1,7 @@
 //! The closed-loop 0D-1D simulator (quick preset): periodic, conserving blood volume,
 //! physiological at baseline, responding to its parameters in the right direction.
 
+use cardiotwin::closedloop::haemodynamics::haemodynamics;
 use cardiotwin::closedloop::model::{ClosedLoop, Theta};
 use cardiotwin::closedloop::preset::Preset;
 use cardiotwin::closedloop::run::{ClosedLoopRun, simulate};
@@ -303,21 +304,48 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
 }
 
 #[test]
-#[ignore = "known deviation: ejection is about half as long and twice as vigorous as in a resting adult (quick baseline: mean LVET 167 ms vs Weissler's 413 - 1.7 HR = 286 ms, peak aortic flow 1049 mL/s for a 93 mL stroke volume); Set A's T_vc is part of it, the missing internal resistance of the time-varying elastance the rest (host/src/circulation/activation.rs)"]
+#[ignore = "known deviation: ejection is about half as long and twice as vigorous as in a resting adult (quick baseline: mean LVET 164 ms vs Weissler's 413 - 1.7 HR = 286 ms, peak aortic flow 1049 mL/s for a 93 mL stroke volume); Set A's T_vc is part of it, the missing internal resistance of the time-varying elastance the rest (host/src/circulation/activation.rs)"]
 fn ejection_lasts_as_long_as_in_a_resting_adult() {
-    let r = run(&Theta::baseline());
-    let q = trace(&r, 1);
-    // Mean ejection time per beat: samples with forward aortic-valve flow over the
-    // record, times the sample interval, over the beats the record holds.
-    let dt = 10.24 / SIGNAL_SAMPLES as f64;
-    let beats = 10.24 * 75.0 / 60.0;
-    let lvet_ms = 1e3 * dt * q.iter().filter(|&&v| v > 1.0).count() as f64 / beats;
-    let weissler_ms = 413.0 - 1.7 * 75.0;
-    let peak = q.iter().fold(0.0f32, |a, &v| a.max(v));
+    let h = haemodynamics(&run(&Theta::baseline()), 75.0);
+    let lvet = h.ejection_time_ms.expect("the baseline ejects");
     assert!(
-        (lvet_ms - weissler_ms).abs() <= 0.2 * weissler_ms && peak <= 700.0,
-        "LVET {lvet_ms:.0} ms (Weissler {weissler_ms:.0}), peak aortic flow {peak:.0} mL/s"
+        (lvet - h.weissler_ejection_time_ms).abs() <= 0.2 * h.weissler_ejection_time_ms
+            && h.peak_aortic_flow_ml_s <= 700.0,
+        "LVET {lvet:.0} ms (Weissler {:.0}), peak aortic flow {:.0} mL/s",
+        h.weissler_ejection_time_ms,
+        h.peak_aortic_flow_ml_s
     );
+}
+
+#[test]
+fn the_ejected_volume_is_the_stroke_volume() {
+    // Aortic-valve flow integrated over a beat against the LV's volume swing (EDV −
+    // ESV): they agree only if the mitral valve stays shut through ejection, nothing
+    // flows back, and the 250 Hz record resolves the ejection (and if the indices'
+    // beat bookkeeping is right).
+    for theta in [
+        Theta::baseline(),
+        Theta {
+            hr: 130.0,
+            lv_ees: 1.2,
+            ..Theta::baseline()
+        },
+    ] {
+        let r = run(&theta);
+        let h = haemodynamics(&r, theta.hr);
+        let sv = h.stroke_volume_ml.expect("ejects");
+        let swing = r.biomarkers[11] - r.biomarkers[12];
+        eprintln!(
+            "HR {}: ejected {sv:.2} mL, EDV − ESV {swing:.2} mL",
+            theta.hr
+        );
+        assert!(
+            (sv - swing).abs() <= 2e-3 * swing,
+            "HR {}: ejected {sv:.2} mL, EDV − ESV {swing:.2} mL",
+            theta.hr
+        );
+        assert_eq!(h.beats, (10.24 * theta.hr / 60.0).floor() as usize);
+    }
 }
 
 #[test]

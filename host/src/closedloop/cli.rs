@@ -1,6 +1,7 @@
 //! `cardiotwin simulate`: one closed-loop run, with its signals, traces and biomarkers
 //! written as CSV/JSON and plotted.
 
+use super::haemodynamics::haemodynamics;
 use super::model::Theta;
 use super::preset::Preset;
 use super::run::{ClosedLoopRun, TRACES, simulate};
@@ -126,6 +127,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     write_csv(&args.out.join("signals.csv"), &r)?;
+    let haemo = haemodynamics(&r, theta.hr);
     let summary = serde_json::json!({
         "preset": preset.name,
         "theta": [theta.hr, theta.k1, theta.k2, theta.k3, theta.lv_ees, theta.r2_scale, theta.c_scale],
@@ -137,6 +139,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "steps": r.steps,
         "nodes": r.nodes,
         "wall_s": r.wall_s,
+        "haemodynamics": haemo,
     });
     std::fs::write(
         args.out.join("biomarkers.json"),
@@ -170,6 +173,23 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         for ((k, u), v) in BIOMARKERS.iter().zip(r.biomarkers) {
             println!("  {k:<7} {v:>10.3} {u}");
         }
+        let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+        println!(
+            "aortic {:.0}/{:.0} mmHg, radial {:.0}/{:.0} mmHg (amplification {}), peak aortic flow {:.0} mL/s",
+            haemo.aortic_systolic_mmhg,
+            haemo.aortic_diastolic_mmhg,
+            haemo.radial_systolic_mmhg,
+            haemo.radial_diastolic_mmhg,
+            opt(haemo.pulse_amplification, 2),
+            haemo.peak_aortic_flow_ml_s
+        );
+        println!(
+            "pre-ejection {} ms, ejection {} ms (Weissler {:.0} ms at this rate), stroke volume {} mL",
+            opt(haemo.pre_ejection_ms, 0),
+            opt(haemo.ejection_time_ms, 0),
+            haemo.weissler_ejection_time_ms,
+            opt(haemo.stroke_volume_ml, 1)
+        );
     }
     Ok(())
 }

@@ -5,11 +5,13 @@
 //! - [`preset`]: `quick`, `fast`, `paper`.
 //! - [`model`]: the coupled model, one step, the observables (APW, PPG, BCG).
 //! - [`run`]: periodic steady state, recording, biomarkers.
+//! - [`haemodynamics`]: pressures, amplification and systolic time intervals of a run.
 //! - [`robustness`]: every prior corner and seeded samples, failure rate by kind.
 //! - [`simulator`]: the dataset [`Simulator`](crate::dataset::simulator::Simulator).
 
 pub mod bench;
 pub mod cli;
+pub mod haemodynamics;
 pub mod model;
 pub mod preset;
 pub mod robustness;

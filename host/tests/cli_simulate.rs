@@ -1,0 +1,126 @@
+//! `cardiotwin simulate` end to end — issue #4's check command: the files it writes,
+//! the baseline's physiological ranges, and clear errors for bad parameters.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn cardiotwin(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cardiotwin"))
+        .args(args)
+        .output()
+        .expect("run cardiotwin")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cardiotwin-sim-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn baseline_writes_signals_biomarkers_and_plot_in_the_physiological_ranges() {
+    let out = temp("baseline");
+    let o = cardiotwin(&[
+        "simulate",
+        "--baseline",
+        "--preset",
+        "quick",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--plot",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).expect("--json prints JSON");
+    let text = std::fs::read_to_string(out.join("biomarkers.json")).expect("biomarkers.json");
+    let j: serde_json::Value = serde_json::from_str(&text).expect("biomarkers.json parses");
+    assert_eq!(printed, j, "--json prints what biomarkers.json holds");
+    assert_eq!(j["converged"], true);
+    assert!(j["cycles"].as_u64().expect("cycles") >= 4);
+    assert!(j["wall_s"].as_f64().expect("wall time") > 0.0);
+    assert_eq!(j["theta"].as_array().expect("parameters").len(), 7);
+    let b = j["biomarkers"].as_array().expect("biomarkers");
+    assert_eq!(b.len(), 13);
+    let value = |name: &str| {
+        b.iter()
+            .find(|x| x["name"] == name)
+            .and_then(|x| x["value"].as_f64())
+            .unwrap_or_else(|| panic!("no biomarker {name}: {text}"))
+    };
+    assert!(b.iter().all(|x| x["unit"].is_string()));
+    // Issue #4's ranges at baseline.
+    for (name, lo, hi) in [
+        ("co", 4.0, 7.0),
+        ("lv_ef", 50.0, 70.0),
+        ("cvp", 2.0, 8.0),
+        ("mpap", 10.0, 20.0),
+        ("hr", 75.0, 75.0),
+    ] {
+        let v = value(name);
+        assert!((lo..=hi).contains(&v), "{name} {v} outside {lo}–{hi}");
+    }
+    let h = &j["haemodynamics"];
+    let sys = h["aortic_systolic_mmhg"].as_f64().expect("systolic");
+    let dia = h["aortic_diastolic_mmhg"].as_f64().expect("diastolic");
+    assert!(
+        (100.0..=140.0).contains(&sys) && (60.0..=90.0).contains(&dia),
+        "{sys}/{dia}"
+    );
+    assert!(h["pulse_amplification"].as_f64().expect("amplification") > 1.0);
+    let sv = h["stroke_volume_ml"].as_f64().expect("stroke volume");
+    let swing = value("lv_edv") - value("lv_esv");
+    assert!(
+        (sv - swing).abs() <= 2e-3 * swing,
+        "ejected {sv} vs EDV − ESV {swing}"
+    );
+    // signals.csv: a header naming the signals and traces, then 2560 rows at 250 Hz.
+    let csv = std::fs::read_to_string(out.join("signals.csv")).expect("signals.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    for col in [
+        "t_s", "apw", "ppg", "bcg_hf", "bcg_lat", "bcg_dv", "p_root", "q_av", "p_lv",
+    ] {
+        assert!(header.contains(&col), "signals.csv lacks {col}: {header:?}");
+    }
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 2560);
+    let t1: f64 = rows[1]
+        .split(',')
+        .next()
+        .and_then(|v| v.parse().ok())
+        .expect("t");
+    assert!((t1 - 1.0 / 250.0).abs() < 1e-6, "second sample at {t1} s");
+    let png = std::fs::metadata(out.join("simulation.png")).expect("simulation.png");
+    assert!(png.len() > 10_000, "plot of {} bytes", png.len());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_parameters_are_named_and_nothing_is_written() {
+    for (params, says) in [
+        ("hr=fast", "--params hr: 'fast' is not a number"),
+        ("heart_rate=70", "unknown key 'heart_rate'"),
+        ("hr", "is not key=value"),
+        ("hr=inf", "parameters must be finite"),
+    ] {
+        let out = temp("bad");
+        let o = cardiotwin(&[
+            "simulate",
+            "--params",
+            params,
+            "--out",
+            out.to_str().expect("utf-8 path"),
+        ]);
+        assert!(!o.status.success(), "{params} was accepted");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{params}: {err}");
+        assert!(!out.exists(), "{params}: output directory created");
+    }
+    let o = cardiotwin(&[
+        "simulate",
+        "--out",
+        temp("none").to_str().expect("utf-8 path"),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("give --baseline"));
+}

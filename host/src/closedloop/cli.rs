@@ -230,6 +230,9 @@ fn plot(path: &Path, r: &ClosedLoopRun) -> Result<()> {
         .map(|(c, (name, unit))| (format!("{name} [{unit}]"), &r.signals[c * n..(c + 1) * n]))
         .collect();
     series.push(("aortic root pressure [mmHg]".into(), &r.traces[..n]));
+    // Beside the pressure, the ejection itself: what the systolic time intervals and
+    // the peak flow in biomarkers.json are read from.
+    series.push(("aortic-valve flow [mL/s]".into(), &r.traces[n..2 * n]));
     for (area, (name, v)) in left.split_evenly((series.len(), 1)).iter().zip(series) {
         let (lo, hi) = v
             .iter()

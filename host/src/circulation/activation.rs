@@ -20,18 +20,20 @@
 //! closes near the elastance peak T_vc, not at T_vc + T_vr, so the comparison with
 //! Weissler's QS2 = 546 − 2.1·HR ms (Weissler et al., Circulation 37:149, 1968; Q wave to
 //! aortic closure) is with T_vc plus the electromechanical delay the model lacks.
-//! Measured on the `quick` baseline (`simulate --baseline --params hr=H`, aortic-valve
-//! flow > 1 mL/s; LVET against Weissler's 413 − 1.7·HR ms): at 40 / 75 / 100 / 150 bpm
-//! ejection starts 76 / 84 / 88 / 84 ms after contraction onset, the valve closes at 388 /
-//! 244 / 224 / 196 ms (QS2 462 / 388 / 336 / 231), LVET is 312 / 160 / 136 / 112 ms (345 /
-//! 286 / 243 / 158), and peak aortic flow is 824 / 1049 / 1169 / 1285 mL/s for stroke
-//! volumes of 102 / 93 / 89 / 78 mL (resting peak flow is typically 400–600 mL/s).
-//! Ejection is about half as long and twice as vigorous as in a resting adult at 60–125
-//! bpm. Set A's T_vc = 0.30 is the cause of only part of it: T_vc = 0.39 gives LVET 256
-//! ms at 75 bpm, but the pre-ejection period grows to 108 ms and peak flow only falls to
-//! 899 mL/s, because a time-varying elastance without an internal (ejection) resistance
-//! empties into the low aortic impedance at once. A fix is a heart-model calibration
-//! that changes every dataset; it is left open.
+//! Measured on the `quick` baseline (`simulate --baseline --params hr=H`, its
+//! `haemodynamics`; one-sample resolution, 4 ms): at 40 / 75 / 100 / 150 bpm ejection
+//! starts 76 / 84 / 88 / 84 ms after contraction onset, the valve closes at 392 / 248 /
+//! 228 / 200 ms (QS2 462 / 388 / 336 / 231), LVET is 316 / 164 / 140 / 116 ms (Weissler's
+//! 413 − 1.7·HR: 345 / 286 / 243 / 158), and peak aortic flow is 824 / 1049 / 1169 /
+//! 1285 mL/s for stroke volumes of 102 / 93 / 89 / 78 mL (resting peak flow is typically
+//! 400–600 mL/s). Ejection is about half as long and twice as vigorous as in a resting
+//! adult at 60–125 bpm. Set A's T_vc = 0.30 is the cause of only part of it: T_vc =
+//! 0.39 gives LVET 404 / 260 / 172 / 144 ms (too long at 40 bpm, still short at 100,
+//! since √RR is not Weissler's linear law), the pre-ejection period grows to 100–112
+//! ms, and peak flow only falls to 677–1013 mL/s, because a time-varying elastance
+//! without an internal (ejection) resistance empties into the low aortic impedance at
+//! once. A fix is a heart-model calibration that changes every dataset; it is left
+//! open.
 
 use std::f64::consts::PI;
 

@@ -59,6 +59,39 @@ fn former_failures_and_worst_corners_converge() {
 }
 
 #[test]
+fn the_report_spreads_the_haemodynamics_of_the_converged_runs() {
+    let r = robustness::run(&RobustnessArgs {
+        preset: "quick".into(),
+        samples: 3,
+        first: 0,
+        seed: 3,
+        no_corners: true,
+        jobs: Some(2),
+    })
+    .unwrap();
+    assert_eq!((r.runs, r.failures), (3, 0), "{:?}", r.failed);
+    assert_eq!(r.haemodynamics.len(), 8, "{:?}", r.haemodynamics.keys());
+    for (name, s) in &r.haemodynamics {
+        assert_eq!(s.n, 3, "{name}");
+        assert!(s.min <= s.p05 && s.p05 <= s.median && s.median <= s.p95 && s.p95 <= s.max);
+    }
+    // The spread is over the runs' own indices.
+    let peaks: Vec<f64> = r
+        .outcomes
+        .iter()
+        .map(|o| {
+            o.haemodynamics
+                .as_ref()
+                .expect("converged")
+                .peak_aortic_flow_ml_s
+        })
+        .collect();
+    let s = &r.haemodynamics["peak_aortic_flow_ml_s"];
+    assert_eq!(s.max, peaks.iter().copied().fold(f64::MIN, f64::max));
+    assert_eq!(s.min, peaks.iter().copied().fold(f64::MAX, f64::min));
+}
+
+#[test]
 fn corners_enumerate_the_prior_box() {
     let corners = prior_corners();
     assert_eq!(corners.len(), 128);

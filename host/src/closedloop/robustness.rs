@@ -1,8 +1,11 @@
 //! Robustness over the prior (issue #4 item 10): every prior corner and seeded prior
 //! samples through one preset; every run must end converged or in a typed error, never
 //! NaN or a panic. `cardiotwin bench robustness` runs it and reports the failure rate by
-//! kind, the cycles to convergence and the seconds per simulation.
+//! kind, the cycles to convergence and the seconds per simulation, and the spread of
+//! the converged runs' haemodynamic indices (how physiological the prior's
+//! circulations are).
 
+use super::haemodynamics::{Haemodynamics, haemodynamics};
 use super::model::Theta;
 use super::preset::Preset;
 use super::run::simulate;
@@ -68,7 +71,46 @@ pub struct Outcome {
     pub cycles: usize,
     /// Wall time, s.
     pub wall_s: f64,
+    /// The run's haemodynamic indices (converged runs only).
+    pub haemodynamics: Option<Haemodynamics>,
 }
+
+/// The spread of one haemodynamic index over the converged runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// Smallest value.
+    pub min: f64,
+    /// 5th percentile.
+    pub p05: f64,
+    /// Median.
+    pub median: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Largest value.
+    pub max: f64,
+    /// Runs with a value.
+    pub n: usize,
+}
+
+impl Spread {
+    /// The spread of the finite `values` (`None` for none).
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Self> {
+        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| crate::eval::metrics::quantile_sorted(&v, p);
+        (!v.is_empty()).then(|| Spread {
+            min: v[0],
+            p05: q(0.05),
+            median: q(0.5),
+            p95: q(0.95),
+            max: v[v.len() - 1],
+            n: v.len(),
+        })
+    }
+}
+
+/// Reads one index off a run's haemodynamics.
+type IndexOf = fn(&Haemodynamics) -> Option<f64>;
 
 /// The summary of `bench robustness`.
 #[derive(Debug, Clone, Serialize)]
@@ -91,6 +133,9 @@ pub struct RobustnessReport {
     pub seconds_mean: f64,
     /// Largest wall time, s.
     pub seconds_max: f64,
+    /// Spread of the haemodynamic indices over the converged runs (index name →
+    /// spread): how physiological the prior's circulations are, beside the biomarkers.
+    pub haemodynamics: BTreeMap<&'static str, Spread>,
     /// Every run that failed.
     pub failed: Vec<Outcome>,
     /// Every run (failed or not), in input order.
@@ -136,6 +181,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
         theta.c_scale,
     ];
     let r = std::panic::catch_unwind(|| simulate(&theta, preset, |_, _| {}));
+    let mut haemo = None;
     let (kind, message, cycles) = match r {
         Err(p) => {
             let m = p
@@ -162,6 +208,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
                     run.cycles,
                 )
             } else {
+                haemo = Some(haemodynamics(&run, theta.hr));
                 ("ok".to_string(), String::new(), run.cycles)
             }
         }
@@ -173,6 +220,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
         message,
         cycles,
         wall_s: t0.elapsed().as_secs_f64(),
+        haemodynamics: haemo,
     }
 }
 
@@ -218,6 +266,29 @@ pub fn summarise(preset: &Preset, outcomes: Vec<Outcome>) -> RobustnessReport {
     }
     let ok: Vec<&Outcome> = outcomes.iter().filter(|o| o.kind == "ok").collect();
     let failures = outcomes.len() - ok.len();
+    let hs: Vec<&Haemodynamics> = ok.iter().filter_map(|o| o.haemodynamics.as_ref()).collect();
+    let index: [(&'static str, IndexOf); 8] = [
+        ("aortic_pulse_pressure_mmhg", |h| {
+            Some(h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg)
+        }),
+        ("radial_pulse_pressure_mmhg", |h| {
+            Some(h.radial_systolic_mmhg - h.radial_diastolic_mmhg)
+        }),
+        ("pulse_amplification", |h| h.pulse_amplification),
+        ("peak_aortic_flow_ml_s", |h| Some(h.peak_aortic_flow_ml_s)),
+        ("peak_ejection_gradient_mmhg", |h| {
+            h.peak_ejection_gradient_mmhg
+        }),
+        ("pre_ejection_ms", |h| h.pre_ejection_ms),
+        ("ejection_time_ms", |h| h.ejection_time_ms),
+        ("ejection_time_over_weissler", |h| {
+            h.ejection_time_ms.map(|t| t / h.weissler_ejection_time_ms)
+        }),
+    ];
+    let haemodynamics = index
+        .iter()
+        .filter_map(|(name, f)| Spread::of(hs.iter().filter_map(|h| f(h))).map(|s| (*name, s)))
+        .collect();
     RobustnessReport {
         preset: preset.name.into(),
         runs: outcomes.len(),
@@ -228,11 +299,28 @@ pub fn summarise(preset: &Preset, outcomes: Vec<Outcome>) -> RobustnessReport {
         cycles_max: ok.iter().map(|o| o.cycles).max().unwrap_or(0),
         seconds_mean: outcomes.iter().map(|o| o.wall_s).sum::<f64>() / outcomes.len().max(1) as f64,
         seconds_max: outcomes.iter().map(|o| o.wall_s).fold(0.0, f64::max),
+        haemodynamics,
         failed: outcomes
             .iter()
             .filter(|o| o.kind != "ok")
             .cloned()
             .collect(),
         outcomes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Spread;
+
+    #[test]
+    fn spread_takes_quantiles_of_the_finite_values() {
+        let s = Spread::of((0..=100).map(f64::from).chain([f64::NAN])).expect("values");
+        assert_eq!(
+            (s.min, s.p05, s.median, s.p95, s.max, s.n),
+            (0.0, 5.0, 50.0, 95.0, 100.0, 101)
+        );
+        assert!(Spread::of([f64::NAN]).is_none());
+        assert!(Spread::of(std::iter::empty()).is_none());
     }
 }

@@ -128,7 +128,8 @@ pub enum BenchTarget {
     /// differences; JSON on stdout).
     ClosedLoop(crate::closedloop::bench::ClosedLoopBenchArgs),
     /// Closed loop: the 128 prior corners and seeded prior samples through one preset;
-    /// failure rate by kind, cycles and seconds per simulation (JSON on stdout).
+    /// failure rate by kind, cycles and seconds per simulation, and the spread of the
+    /// converged runs' haemodynamic indices (JSON on stdout).
     Robustness(crate::closedloop::robustness::RobustnessArgs),
 }
 

@@ -68,18 +68,16 @@ pub fn haemodynamics(run: &ClosedLoopRun, hr_bpm: f64) -> Haemodynamics {
     for b in 0..beats {
         let lo = ((b as f64 * rr) * fs).ceil() as usize;
         let hi = ((((b + 1) as f64) * rr * fs).ceil() as usize).min(n);
-        let first = (lo..hi).find(|&k| q[k] > EJECTION_FLOW_ML_S);
+        let (mut first, mut count) = (None, 0usize);
+        for k in (lo..hi).filter(|&k| q[k] > EJECTION_FLOW_ML_S) {
+            first.get_or_insert(k);
+            count += 1;
+            let g = f64::from(p_lv[k] - p_root[k]);
+            gradient = Some(gradient.map_or(g, |m| m.max(g)));
+        }
         let Some(first) = first else { continue };
         ejecting_beats += 1;
         pre += (first as f64 / fs - b as f64 * rr) * 1e3;
-        let mut count = 0usize;
-        for k in lo..hi {
-            if q[k] > EJECTION_FLOW_ML_S {
-                count += 1;
-                let g = f64::from(p_lv[k] - p_root[k]);
-                gradient = Some(gradient.map_or(g, |m| m.max(g)));
-            }
-        }
         lvet += count as f64 / fs * 1e3;
         sv += q[lo..hi]
             .iter()

@@ -100,9 +100,8 @@ pub struct Metrics {
     pub r2_pearson: Vec<f64>,
     /// Coefficient of determination of the marginal posterior median, per biomarker:
     /// a diagnostic beside the paper's mode (the highest-density draw is a noisy point
-    /// estimate where the flow's density is sharply peaked). Empty in files written
-    /// before it existed.
-    #[serde(default, with = "nan::vec")]
+    /// estimate where the flow's density is sharply peaked).
+    #[serde(with = "nan::vec")]
     pub r2_median: Vec<f64>,
     /// Mean of the finite `r2`.
     #[serde(with = "nan")]
@@ -290,9 +289,8 @@ pub struct BiomarkerSummary {
     /// Mean squared correlation.
     #[serde(with = "nan")]
     pub r2_pearson_mean: f64,
-    /// Mean over seeds of the posterior median's R² (NaN for models evaluated before
-    /// it existed).
-    #[serde(default = "nan::missing", with = "nan")]
+    /// Mean over seeds of the posterior median's R².
+    #[serde(with = "nan")]
     pub r2_median_mean: f64,
     /// Mean over seeds of the mean 90 % width.
     #[serde(with = "nan")]
@@ -710,10 +708,7 @@ pub fn summarise(models: &[ModelMetrics]) -> Vec<ComboSummary> {
                         r2_mean,
                         r2_std,
                         r2_pearson_mean: metrics::mean_sd(&col(&|m| m.r2_pearson[j])).0,
-                        r2_median_mean: metrics::mean_sd(&col(&|m| {
-                            m.r2_median.get(j).copied().unwrap_or(f64::NAN)
-                        }))
-                        .0,
+                        r2_median_mean: metrics::mean_sd(&col(&|m| m.r2_median[j])).0,
                         width90_mean: metrics::mean_sd(&col(&|m| m.width90_mean[j])).0,
                         width90_median: metrics::mean_sd(&col(&|m| m.width90_median[j])).0,
                         contraction: metrics::mean_sd(&col(&|m| m.contraction[j])).0,

@@ -71,11 +71,6 @@ pub mod nan {
         Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
     }
 
-    /// NaN, the value of a field missing from an older file (`#[serde(default = …)]`).
-    pub fn missing() -> f64 {
-        f64::NAN
-    }
-
     /// The same for `Vec<f64>`.
     pub mod vec {
         use serde::{Deserialize, Deserializer, Serializer};

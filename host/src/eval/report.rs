@@ -274,17 +274,8 @@ fn agreement(s: &Summary, paper: &PaperResults, t: Table) -> Agreement {
 }
 
 /// The posterior median's R² beside the mode's, per combination: how much of the
-/// R² gap is the point estimate rather than the posterior. Skipped for summaries of
-/// models evaluated before the median was recorded.
+/// R² gap is the point estimate rather than the posterior.
 fn median_vs_mode(r: &mut String, s: &Summary) {
-    if !s
-        .combos
-        .iter()
-        .flat_map(|c| &c.per_biomarker)
-        .any(|b| b.r2_median_mean.is_finite())
-    {
-        return;
-    }
     r.push_str("### R² of the posterior median (a diagnostic the paper lacks)\n\nThe mode above is the paper's point estimate: the draw with the highest model density. Where the flow's density is sharply peaked, which draw that is depends on the peaks more than on the bulk of the posterior, so the mode scatters more than the posterior's centre. The marginal median of the same draws:\n\n| combo | mean R² (mode) | mean R² (median) | R² ≥ 0.9 (mode) | R² ≥ 0.9 (median) | median higher on |\n|---|---|---|---|---|---|\n");
     for c in &s.combos {
         let pairs: Vec<(f64, f64)> = c

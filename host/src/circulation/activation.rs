@@ -54,11 +54,46 @@ pub struct ActivationTiming {
     pub t_ar: f64,
     /// Reference RR interval, s.
     pub rr_ref: f64,
+    /// How the contraction duration T_vc follows the heart rate.
+    pub contraction: ContractionRule,
+}
+
+/// The heart-rate law of the ventricular contraction duration T_vc (the time to the
+/// elastance peak, end-systole).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ContractionRule {
+    /// T_vc scales with sqrt(RR / RR_ref), like every other duration (Bazett).
+    SqrtRr,
+    /// T_vc = QS2(HR) − `peak_before_qs2_s`, with Weissler's linear QS2(HR) =
+    /// `qs2_intercept_s` − `qs2_slope_s_per_bpm`·HR (Q wave to aortic closure).
+    WeisslerQs2 {
+        /// QS2 at 0 bpm (Weissler: 0.546 s).
+        qs2_intercept_s: f64,
+        /// Shortening of QS2 per bpm (Weissler: 0.0021 s).
+        qs2_slope_s_per_bpm: f64,
+        /// How long before QS2 the elastance peaks, s.
+        peak_before_qs2_s: f64,
+    },
+}
+
+impl ContractionRule {
+    /// T_vc at `hr_bpm`, given the Bazett scale factor `s` = sqrt(RR/RR_ref) and the
+    /// reference duration `t_vc_ref`.
+    fn t_vc(&self, t_vc_ref: f64, s: f64, hr_bpm: f64) -> f64 {
+        match *self {
+            Self::SqrtRr => t_vc_ref * s,
+            Self::WeisslerQs2 {
+                qs2_intercept_s,
+                qs2_slope_s_per_bpm,
+                peak_before_qs2_s,
+            } => qs2_intercept_s - qs2_slope_s_per_bpm * hr_bpm - peak_before_qs2_s,
+        }
+    }
 }
 
 impl ActivationTiming {
     /// From the source's absolute times at its period `t_s` (onsets t_ac, t_ar; durations
-    /// T_vc, T_vr, T_ac, T_ar), scaled by sqrt(RR/`rr_ref`).
+    /// T_vc, T_vr, T_ac, T_ar), scaled by sqrt(RR/`rr_ref`); T_vc follows `contraction`.
     #[allow(clippy::too_many_arguments)]
     pub fn from_source(
         t_vc: f64,
@@ -69,6 +104,7 @@ impl ActivationTiming {
         t_ar: f64,
         t_s: f64,
         rr_ref: f64,
+        contraction: ContractionRule,
     ) -> Result<Self, String> {
         // The source states t_ar = t_ac + T_ac; a file that breaks it is not Set A.
         if (t_ar_onset - (t_ac_onset + t_ac)).abs() > 1e-9 * t_s {
@@ -88,6 +124,7 @@ impl ActivationTiming {
             t_ac: t_ac * scale,
             t_ar: t_ar * scale,
             rr_ref,
+            contraction,
         })
     }
 }
@@ -126,13 +163,13 @@ impl Activation {
         let s = (rr / timing.rr_ref).sqrt();
         let a = Self {
             rr,
-            t_vc: timing.t_vc * s,
+            t_vc: timing.contraction.t_vc(timing.t_vc, s, hr_bpm),
             t_vr: timing.t_vr * s,
             t_ac_onset: rr - timing.atrial_lead * s,
             t_ac: timing.t_ac * s,
             t_ar: timing.t_ar * s,
         };
-        if a.t_vc + a.t_vr >= rr || a.t_ac + a.t_ar >= rr || a.t_ac_onset <= a.t_vc {
+        if a.t_vc.is_nan() || a.t_vc <= 0.0 || a.t_vc + a.t_vr >= rr || a.t_ac + a.t_ar >= rr || a.t_ac_onset <= a.t_vc {
             return Err(CirculationError::Setting(format!(
                 "driver timing does not fit RR = {rr:.4} s: {a:?}"
             )));
@@ -203,8 +240,36 @@ mod tests {
     #[test]
     fn reference_rr_reproduces_source() {
         let a = act(60.0);
-        assert!((a.t_vc - 0.30).abs() < 1e-12 && (a.t_vr - 0.15).abs() < 1e-12);
+        assert!((a.t_vr - 0.15).abs() < 1e-12);
         assert!((a.t_ac_onset - 0.80).abs() < 1e-12 && (a.atrial_peak() - 0.97).abs() < 1e-12);
+        // Under the sqrt rule T_vc is Set A's too.
+        let bazett = ActivationTiming {
+            contraction: ContractionRule::SqrtRr,
+            ..CirculationParams::baseline().timing
+        };
+        let b = Activation::new(&bazett, 60.0).expect("valid hr");
+        assert!((b.t_vc - 0.30).abs() < 1e-12);
+        assert!((b.t_vc * (0.8f64).sqrt() - Activation::new(&bazett, 75.0).unwrap().t_vc).abs() < 1e-12);
+    }
+
+    #[test]
+    fn contraction_follows_weissler_qs2() {
+        // T_vc = 546 - 2.1 HR - 28 ms (circulation_0d.toml [timing]).
+        for (hr, t_vc_ms) in [(40.0, 434.0), (75.0, 360.5), (150.0, 203.0)] {
+            let a = act(hr);
+            assert!((a.t_vc * 1e3 - t_vc_ms).abs() < 1e-9, "hr {hr}: {}", a.t_vc);
+        }
+        // A rule that leaves no contraction is an error, not a negative duration.
+        let steep = ActivationTiming {
+            contraction: ContractionRule::WeisslerQs2 {
+                qs2_intercept_s: 0.3,
+                qs2_slope_s_per_bpm: 0.0021,
+                peak_before_qs2_s: 0.0,
+            },
+            ..CirculationParams::baseline().timing
+        };
+        let err = Activation::new(&steep, 150.0).expect_err("T_vc < 0");
+        assert!(err.to_string().contains("does not fit"), "{err}");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::MMHG;
-use super::activation::ActivationTiming;
+use super::activation::{ActivationTiming, ContractionRule};
 use super::error::{CircResult, CirculationError};
 
 /// The three files, compiled in (so the binary does not depend on the working directory).
@@ -87,6 +87,24 @@ struct SmithSet {
     spt: RawWall,
     pcd: RawPcd,
     circulation: SmithCirculation,
+    valves: SmithValves,
+}
+
+#[derive(Deserialize)]
+struct SmithValves {
+    mitral: RawRl,
+    aortic: RawRl,
+    tricuspid: RawRl,
+    pulmonary: RawRl,
+}
+
+#[derive(Deserialize)]
+#[allow(non_snake_case)]
+struct RawRl {
+    R: f64,
+    // Set B's inertances; the model keeps Set A's (README "Valves").
+    #[allow(dead_code)]
+    L: f64,
 }
 
 #[derive(Deserialize)]
@@ -159,6 +177,7 @@ struct RawR {
 struct ChoicesFile {
     format_version: u32,
     timing: RawTimingRule,
+    valves: RawValveChoice,
     capillaries: RawCapillaries,
     lumped_arteries: RawLumped,
     pulmonary: RawR,
@@ -169,6 +188,14 @@ struct ChoicesFile {
 struct RawTimingRule {
     rule: String,
     reference_rr_s: f64,
+    qs2_intercept_ms: Option<f64>,
+    qs2_slope_ms_per_bpm: Option<f64>,
+    peak_before_qs2_ms: Option<f64>,
+}
+
+#[derive(Deserialize)]
+struct RawValveChoice {
+    resistance_set: String,
 }
 
 #[derive(Deserialize)]
@@ -422,6 +449,70 @@ fn valve(raw: &RawValve, prefix: &str) -> CircResult<ValveParams> {
     })
 }
 
+/// The four valves: B and L from Set A (the paper's law; Set B has no B), R from the
+/// set `circulation_0d.toml` `valves.resistance_set` names.
+fn valves(l: &LiangSet, s: &SmithSet, choice: &RawValveChoice) -> CircResult<Valves> {
+    let mut v = Valves {
+        mitral: valve(&l.valves.mitral, "liang_4chamber.valves.mitral")?,
+        aortic: valve(&l.valves.aortic, "liang_4chamber.valves.aortic")?,
+        tricuspid: valve(&l.valves.tricuspid, "liang_4chamber.valves.tricuspid")?,
+        pulmonary: valve(&l.valves.pulmonary, "liang_4chamber.valves.pulmonary")?,
+    };
+    match choice.resistance_set.as_str() {
+        "liang_4chamber" => {}
+        "smith_septum_pericardium" => {
+            let sv = &s.valves;
+            let r = |raw: &RawRl, name: &str| {
+                let key = format!("smith_septum_pericardium.valves.{name}.R");
+                check(HEART_FILE, &key, raw.R, false, MMHG)
+            };
+            v.mitral.r = r(&sv.mitral, "mitral")?;
+            v.aortic.r = r(&sv.aortic, "aortic")?;
+            v.tricuspid.r = r(&sv.tricuspid, "tricuspid")?;
+            v.pulmonary.r = r(&sv.pulmonary, "pulmonary")?;
+        }
+        other => {
+            return Err(CirculationError::Toml {
+                file: CHOICES_FILE.into(),
+                message: format!(
+                    "`valves.resistance_set` = \"{other}\": expected \"liang_4chamber\" or \"smith_septum_pericardium\""
+                ),
+            });
+        }
+    }
+    Ok(v)
+}
+
+/// The contraction-duration law `circulation_0d.toml` `[timing]` names.
+fn contraction_rule(t: &RawTimingRule) -> CircResult<ContractionRule> {
+    let f = CHOICES_FILE;
+    match t.rule.as_str() {
+        "bazett_sqrt_rr" => Ok(ContractionRule::SqrtRr),
+        "weissler_qs2" => {
+            let need = |key: &str, v: Option<f64>| {
+                v.ok_or_else(|| CirculationError::Toml {
+                    file: f.into(),
+                    message: format!("`timing.rule` = \"weissler_qs2\" needs `timing.{key}`"),
+                })
+            };
+            let ms = |key: &str, v: Option<f64>, positive: bool| -> CircResult<f64> {
+                check(f, &format!("timing.{key}"), need(key, v)?, positive, 1e-3)
+            };
+            Ok(ContractionRule::WeisslerQs2 {
+                qs2_intercept_s: ms("qs2_intercept_ms", t.qs2_intercept_ms, true)?,
+                qs2_slope_s_per_bpm: ms("qs2_slope_ms_per_bpm", t.qs2_slope_ms_per_bpm, false)?,
+                peak_before_qs2_s: ms("peak_before_qs2_ms", t.peak_before_qs2_ms, false)?,
+            })
+        }
+        other => Err(CirculationError::Toml {
+            file: f.into(),
+            message: format!(
+                "`timing.rule` = \"{other}\": expected \"bazett_sqrt_rr\" or \"weissler_qs2\""
+            ),
+        }),
+    }
+}
+
 fn venous_region(
     raw: &RawVenousRegion,
     c_capillary: f64,
@@ -502,15 +593,7 @@ impl CirculationParams {
                 message: "only version 1 is known".into(),
             });
         }
-        if c.timing.rule != "bazett_sqrt_rr" {
-            return Err(CirculationError::Toml {
-                file: CHOICES_FILE.into(),
-                message: format!(
-                    "`timing.rule` = \"{}\": only \"bazett_sqrt_rr\" is implemented",
-                    c.timing.rule
-                ),
-            });
-        }
+        let contraction = contraction_rule(&c.timing)?;
         let s = &h.smith_septum_pericardium;
         let l = &h.liang_4chamber;
         let t = &l.timing;
@@ -533,6 +616,7 @@ impl CirculationParams {
                 true,
                 1.0,
             )?,
+            contraction,
         )
         .map_err(|message| CirculationError::Toml {
             file: hf.into(),
@@ -609,12 +693,7 @@ impl CirculationParams {
             p_th: finite(hf, "smith_septum_pericardium.P_th", s.P_th, MMHG)?,
             la: atrium(&l.la, "liang_4chamber.la")?,
             ra: atrium(&l.ra, "liang_4chamber.ra")?,
-            valves: Valves {
-                mitral: valve(&l.valves.mitral, "liang_4chamber.valves.mitral")?,
-                aortic: valve(&l.valves.aortic, "liang_4chamber.valves.aortic")?,
-                tricuspid: valve(&l.valves.tricuspid, "liang_4chamber.valves.tricuspid")?,
-                pulmonary: valve(&l.valves.pulmonary, "liang_4chamber.valves.pulmonary")?,
-            },
+            valves: valves(l, s, &c.valves)?,
             pulmonary,
             superior,
             inferior,
@@ -654,6 +733,39 @@ mod tests {
         // Capillary + venule halves add back to the source's venule resistance (0.14).
         let s = &p.superior.stages;
         assert!(((s[0].r + s[1].r) / MMHG - 0.14).abs() < 1e-12);
+    }
+
+    #[test]
+    fn valve_resistances_are_set_b_with_set_a_bernoulli_and_inertance() {
+        let v = CirculationParams::baseline().valves;
+        let r = |x: &ValveParams| x.r / MMHG;
+        let got = [r(&v.mitral), r(&v.aortic), r(&v.tricuspid), r(&v.pulmonary)];
+        for (g, want) in got.iter().zip([0.0158, 0.0180, 0.0237, 0.0055]) {
+            assert!((g - want).abs() < 1e-15, "{got:?}");
+        }
+        assert!((v.mitral.b / MMHG - 1.0e-5).abs() < 1e-18);
+        assert!((v.aortic.l / MMHG - 5.0e-4).abs() < 1e-15);
+        let liang = CHOICES_TOML.replace(
+            "resistance_set = \"smith_septum_pericardium\"",
+            "resistance_set = \"liang_4chamber\"",
+        );
+        let p = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &liang).unwrap();
+        assert!((p.valves.aortic.r / MMHG - 0.0015).abs() < 1e-15);
+        let bad = CHOICES_TOML.replace(
+            "resistance_set = \"smith_septum_pericardium\"",
+            "resistance_set = \"smith\"",
+        );
+        let err = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &bad)
+            .expect_err("an unknown set must be an error");
+        assert!(err.to_string().contains("valves.resistance_set"), "{err}");
+    }
+
+    #[test]
+    fn the_weissler_rule_names_a_missing_key() {
+        let choices = CHOICES_TOML.replace("peak_before_qs2_ms = 28.0", "");
+        let err = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &choices)
+            .expect_err("a missing key must be an error");
+        assert!(err.to_string().contains("timing.peak_before_qs2_ms"), "{err}");
     }
 
     #[test]

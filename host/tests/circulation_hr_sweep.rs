@@ -13,8 +13,11 @@ fn hr_sweep_40_to_150() {
     for hr in rates {
         let mut c = Circulation0d::new(CirculationParams::baseline().with_hr(hr))
             .expect("valid parameters");
-        let s = c
-            .run_to_periodic_steady_state(DT, 400, 1e-4)
+        // With the slow volume-redistribution mode extrapolated away, as the closed loop
+        // does: without it, 125 bpm passes the cycle-to-cycle test still moving 0.06 mL
+        // per beat from the lungs to the body (left/right output 0.1 % apart).
+        let (s, _) = c
+            .run_to_periodic_steady_state_extrapolated(DT, 400, 1e-4)
             .unwrap_or_else(|e| panic!("hr {hr}: {e}"));
         let m = s.last;
         println!(
@@ -53,7 +56,9 @@ fn hr_sweep_40_to_150() {
         );
         assert!(
             (m.co - m.co_right).abs() < 1e-3 * m.co,
-            "hr {hr}: left/right output differ"
+            "hr {hr}: left/right output differ: {} vs {} L/min",
+            m.co,
+            m.co_right
         );
         // Stroke volume falls with rate (shorter diastole) while CO rises up to ~100 bpm.
         let sv = m.lv_edv - m.lv_esv;

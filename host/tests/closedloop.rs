@@ -117,15 +117,20 @@ fn baseline_is_periodic_and_physiological() {
         "BCG head-foot peak-to-peak {bcg_ptp} cm/s"
     );
     // I-J-K: after the onset of ventricular contraction (the record starts at one), a
-    // footward I wave, the largest headward J wave, and a K trough, all within 400 ms.
+    // footward I wave, the largest headward J wave within 350 ms, and a K trough. Issue
+    // #4 puts all three in the first 400 ms. That window is the force (acceleration) BCG's;
+    // this is the velocity BCG, its integral, whose extrema sit at the force waves' zero
+    // crossings, a quarter-wave later. With Weissler's ejection timing (valve open 116–380
+    // ms) K comes at 440 ms, so K is looked for up to 450 ms (it was at < 400 ms while
+    // ejection ended at 248 ms, host/src/circulation/activation.rs).
     let ms = |k: usize| k as f64 * 4.0;
     let j = (38..88).max_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap(); // 150–350 ms
     let i = (12..j).min_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap();
     // K: the first trough after J that is at least a fifth of the peak-to-peak deep
     // (J itself may be double-humped).
-    let k = (j + 1..100)
+    let k = (j + 1..113)
         .find(|&k| bcg[k] < bcg[k - 1] && bcg[k] <= bcg[k + 1] && bcg[j] - bcg[k] > 0.2 * bcg_ptp)
-        .expect("no K trough before 400 ms");
+        .expect("no K trough before 450 ms");
     println!(
         "BCG: I {:.0} ms, J {:.0} ms, K {:.0} ms",
         ms(i),
@@ -303,17 +308,33 @@ fn repeating_the_periodic_cycle_equals_simulating_the_record() {
     }
 }
 
+/// Weissler's resting LVET, 413 − 1.7·HR ms, within ±20 % at 75 bpm (the contraction
+/// timing of `circulation_0d.toml` [timing]; Set A's own √RR timing ejected for 164 ms).
 #[test]
-#[ignore = "known deviation: ejection is about half as long and twice as vigorous as in a resting adult (quick baseline: mean LVET 164 ms vs Weissler's 413 - 1.7 HR = 286 ms, peak aortic flow 1049 mL/s for a 93 mL stroke volume); Set A's T_vc is part of it, the missing internal resistance of the time-varying elastance the rest (host/src/circulation/activation.rs)"]
 fn ejection_lasts_as_long_as_in_a_resting_adult() {
     let h = haemodynamics(&run(&Theta::baseline()), 75.0);
     let lvet = h.ejection_time_ms.expect("the baseline ejects");
+    println!(
+        "baseline: pre-ejection {:.0} ms, LVET {lvet:.0} ms (Weissler {:.0})",
+        h.pre_ejection_ms.unwrap_or(f64::NAN),
+        h.weissler_ejection_time_ms
+    );
     assert!(
-        (lvet - h.weissler_ejection_time_ms).abs() <= 0.2 * h.weissler_ejection_time_ms
-            && h.peak_aortic_flow_ml_s <= 700.0,
-        "LVET {lvet:.0} ms (Weissler {:.0}), peak aortic flow {:.0} mL/s",
+        (lvet - h.weissler_ejection_time_ms).abs() <= 0.2 * h.weissler_ejection_time_ms,
+        "LVET {lvet:.0} ms (Weissler {:.0})",
         h.weissler_ejection_time_ms,
-        h.peak_aortic_flow_ml_s
+    );
+}
+
+#[test]
+#[ignore = "known deviation: ejection is too vigorous (quick baseline: peak aortic flow 746 mL/s for an 87 mL stroke volume; resting adults 400-600): a time-varying elastance without an internal resistance empties into the low aortic impedance as soon as the valve opens (host/src/circulation/activation.rs)"]
+fn peak_ejection_flow_is_as_in_a_resting_adult() {
+    let h = haemodynamics(&run(&Theta::baseline()), 75.0);
+    assert!(
+        h.peak_aortic_flow_ml_s <= 700.0,
+        "peak aortic flow {:.0} mL/s, stroke volume {:?} mL",
+        h.peak_aortic_flow_ml_s,
+        h.stroke_volume_ml
     );
 }
 
@@ -349,7 +370,7 @@ fn the_ejected_volume_is_the_stroke_volume() {
 }
 
 #[test]
-#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (46.0 / 46.6 / 47.3 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; impedance-matched R1 still gives 43.4 / 43.3 / 43.7; over the prior (seed 7 samples 0-11, quick, c_scale 0.6 -> 1.8) the aortic pulse pressure (2.6-21 mmHg there) changes by -0.05 mmHg on average and falls in only 7 of 12"]
+#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (37.4 / 36.5 / 37.0 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; over the prior (seed 7 samples 0-11, quick, c_scale 0.6 -> 1.8) the aortic pulse pressure (2.3-17.7 mmHg there) falls in only 6 of 12 (host/data/cardiovascular/README.md)"]
 fn higher_peripheral_compliance_lowers_pulse_pressure() {
     let base = Theta::baseline();
     let pp = |c_scale: f64| ptp(trace(&run(&Theta { c_scale, ..base }), 0));

@@ -8,32 +8,39 @@
 //!   (T_ac, T_ac + T_ar], 0 after, with u = (tm − t_ac) mod RR (the source's piecewise form
 //!   with the relaxation wrapping into the next beat).
 //!
-//! RR scaling ("bazett_sqrt_rr"): every duration, and the lead of the atrial onset before
-//! the next ventricular onset, scales with s = sqrt(RR / RR_ref). This is Bazett's QT
-//! law (Bazett, Heart 7:353, 1920: QT ∝ sqrt(RR)) applied to the electromechanical
-//! systole, which tracks QT. The whole driver systole T_vc + T_vr is 402 ms at 75 bpm,
-//! 551 at 40 and 285 at 150: it shortens with RR, diastole more, as observed, and never
-//! fills the beat (that needs RR > (T_vc + T_vr)²/RR_ref, 0.20 s here). The reference
-//! durations are Set A's at RR_ref = 1 s.
+//! Heart-rate scaling (`circulation_0d.toml` `[timing]`):
+//! - **Contraction** ("weissler_qs2"): T_vc = QS2(HR) − 28 ms, with Weissler's QS2 =
+//!   546 − 2.1·HR ms (Weissler et al., Circulation 37:149, 1968; Q wave to aortic
+//!   closure). The driver onset stands for the Q wave (the model has no
+//!   electromechanical delay) and the elastance peaks shortly before the aortic valve
+//!   closes, so the valve closes near QS2. T_vc is 434 / 361 / 203 ms at 40 / 75 / 150
+//!   bpm.
+//! - **Everything else** (relaxation T_vr, the atrial durations and the lead of the
+//!   atrial onset before the next ventricular onset) scales with s = sqrt(RR / RR_ref),
+//!   Bazett's QT law (Bazett, Heart 7:353, 1920: QT ∝ sqrt(RR)). The reference durations
+//!   are Set A's at RR_ref = 1 s. The rule "bazett_sqrt_rr" scales T_vc in the same way
+//!   (the model before this calibration).
 //!
-//! What the rule does not reproduce: the systolic time intervals. The aortic valve
-//! closes near the elastance peak T_vc, not at T_vc + T_vr, so the comparison with
-//! Weissler's QS2 = 546 − 2.1·HR ms (Weissler et al., Circulation 37:149, 1968; Q wave to
-//! aortic closure) is with T_vc plus the electromechanical delay the model lacks.
-//! Measured on the `quick` baseline (`simulate --baseline --params hr=H`, its
-//! `haemodynamics`; one-sample resolution, 4 ms): at 40 / 75 / 100 / 150 bpm ejection
-//! starts 76 / 84 / 88 / 84 ms after contraction onset, the valve closes at 392 / 248 /
-//! 228 / 200 ms (QS2 462 / 388 / 336 / 231), LVET is 316 / 164 / 140 / 116 ms (Weissler's
-//! 413 − 1.7·HR: 345 / 286 / 243 / 158), and peak aortic flow is 824 / 1049 / 1169 /
-//! 1285 mL/s for stroke volumes of 102 / 93 / 89 / 78 mL (resting peak flow is typically
-//! 400–600 mL/s). Ejection is about half as long and twice as vigorous as in a resting
-//! adult at 60–125 bpm. Set A's T_vc = 0.30 is the cause of only part of it: T_vc =
-//! 0.39 gives LVET 404 / 260 / 172 / 144 ms (too long at 40 bpm, still short at 100,
-//! since √RR is not Weissler's linear law), the pre-ejection period grows to 100–112
-//! ms, and peak flow only falls to 677–1013 mL/s, because a time-varying elastance
-//! without an internal (ejection) resistance empties into the low aortic impedance at
-//! once. A fix is a heart-model calibration that changes every dataset; it is left
-//! open.
+//! The whole driver systole T_vc + T_vr is 618 ms at 40 bpm, 495 at 75 and 298 at 150:
+//! it shortens with RR, diastole more (882, 305, 102 ms), and never fills the beat in
+//! the prior's 40–150 bpm.
+//!
+//! Systolic time intervals, measured on the `quick` baseline with Set B's valve
+//! resistances (`simulate --baseline --params hr=H`, its `haemodynamics`; one-sample
+//! resolution, 4 ms), at 40 / 75 / 100 / 150 bpm:
+//! - the aortic valve opens 92 / 116 / 120 / 92 ms after the driver onset (Weissler's PEP
+//!   131 − 0.4·HR: 115 / 101 / 91 / 71);
+//! - LVET is 368 / 264 / 184 / 128 ms (Weissler's 413 − 1.7·HR: 345 / 286 / 243 / 158);
+//! - so the valve closes at 460 / 380 / 304 / 220 ms (QS2 462 / 388 / 336 / 231);
+//! - peak aortic flow is 646 / 746 / 762 / 730 mL/s for stroke volumes of 99 / 87 / 74 /
+//!   53 mL.
+//!
+//! Set A's own T_vc (0.30 s at 60 bpm, scaled by sqrt(RR)) with Set A's valves gave LVET
+//! 316 / 164 / 140 / 116 ms and peak flows of 824–1285 mL/s. What remains: ejection is
+//! still short at 100 bpm, where the diastolic pressure is high (107 mmHg) and the
+//! isovolumic contraction long; and peak flow stays above the 400–600 mL/s of resting
+//! adults, because a time-varying elastance without an internal (ejection) resistance
+//! empties into the low aortic impedance as soon as the valve opens.
 
 use std::f64::consts::PI;
 
@@ -169,7 +176,12 @@ impl Activation {
             t_ac: timing.t_ac * s,
             t_ar: timing.t_ar * s,
         };
-        if a.t_vc.is_nan() || a.t_vc <= 0.0 || a.t_vc + a.t_vr >= rr || a.t_ac + a.t_ar >= rr || a.t_ac_onset <= a.t_vc {
+        if a.t_vc.is_nan()
+            || a.t_vc <= 0.0
+            || a.t_vc + a.t_vr >= rr
+            || a.t_ac + a.t_ar >= rr
+            || a.t_ac_onset <= a.t_vc
+        {
             return Err(CirculationError::Setting(format!(
                 "driver timing does not fit RR = {rr:.4} s: {a:?}"
             )));
@@ -249,7 +261,9 @@ mod tests {
         };
         let b = Activation::new(&bazett, 60.0).expect("valid hr");
         assert!((b.t_vc - 0.30).abs() < 1e-12);
-        assert!((b.t_vc * (0.8f64).sqrt() - Activation::new(&bazett, 75.0).unwrap().t_vc).abs() < 1e-12);
+        assert!(
+            (b.t_vc * (0.8f64).sqrt() - Activation::new(&bazett, 75.0).unwrap().t_vc).abs() < 1e-12
+        );
     }
 
     #[test]

@@ -765,7 +765,10 @@ mod tests {
         let choices = CHOICES_TOML.replace("peak_before_qs2_ms = 28.0", "");
         let err = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &choices)
             .expect_err("a missing key must be an error");
-        assert!(err.to_string().contains("timing.peak_before_qs2_ms"), "{err}");
+        assert!(
+            err.to_string().contains("timing.peak_before_qs2_ms"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -49,7 +49,8 @@ use super::error::{CircResult, CirculationError};
 /// Driver durations at the reference RR (all in s) and the scaling reference.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActivationTiming {
-    /// Ventricular contraction duration at RR_ref.
+    /// Ventricular contraction duration at RR_ref (Set A's; used by
+    /// [`ContractionRule::SqrtRr`] only).
     pub t_vc: f64,
     /// Ventricular relaxation duration at RR_ref.
     pub t_vr: f64,

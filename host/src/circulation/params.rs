@@ -5,8 +5,10 @@
 //!
 //! The chosen heart (README there): ventricles, septum, pericardium, intrathoracic
 //! pressure, PA and PV from Set B (Smith/Revie, Grigorian 2024 App. A: the paper's
-//! equations (c)–(d)); atria, valves (with the B·|Q|·Q term) and the cosine-driver timing
-//! from Set A (Liang-type ADAN-86 heart, the paper's (b) and drivers).
+//! equations (c)–(d)), and the valve resistances with them; atria, the valves' B·|Q|·Q
+//! term and inertance, and the cosine-driver shapes from Set A (Liang-type ADAN-86
+//! heart, the paper's (b) and drivers), with the contraction timed by Weissler's QS2
+//! (`circulation_0d.toml`).
 
 use std::path::Path;
 

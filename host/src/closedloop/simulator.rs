@@ -13,8 +13,12 @@ pub struct ClosedLoopSimulator {
 }
 
 impl Simulator for ClosedLoopSimulator {
+    /// `closed-loop-0d1d N (preset)`. N counts changes of the model's outputs, so a
+    /// dataset is never resumed or merged across them: 2 is the Weissler-timed
+    /// contraction with Set B's valve resistances (`host/data/cardiovascular/README.md`),
+    /// 1 the heart before it.
     fn version(&self) -> String {
-        format!("closed-loop-0d1d 1 ({})", self.preset.name)
+        format!("closed-loop-0d1d 2 ({})", self.preset.name)
     }
 
     fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure> {

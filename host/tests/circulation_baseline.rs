@@ -70,6 +70,16 @@ fn check(name: &str, value: f64, (lo, hi): (f64, f64), failures: &mut Vec<String
     }
 }
 
+/// Prints `value` against a reference range the test does not hold it to.
+fn beside(name: &str, value: f64, reference: &str, (lo, hi): (f64, f64)) {
+    let inside = if (lo..=hi).contains(&value) {
+        "in"
+    } else {
+        "OUT"
+    };
+    println!("{name} {value:.2} ({reference} {lo}–{hi}: {inside})");
+}
+
 fn print(m: &CycleSummary, cycles: u64) {
     println!(
         "baseline after {cycles} cycles: EDV {:.1} ESV {:.1} EF {:.1} % | RV EDV {:.1} EF {:.1} % | \
@@ -113,17 +123,7 @@ fn baseline_cardiac_and_venous_targets() {
     // PVR gave 6.00 with mPAP 22.7; README "Known consequences"). The textbook range is
     // printed beside it.
     let textbook = range(&t, "textbook_adult_rest", "cardiac_output_l_min");
-    println!(
-        "CO {:.2} L/min (textbook {}–{}: {})",
-        m.co,
-        textbook.0,
-        textbook.1,
-        if (textbook.0..=textbook.1).contains(&m.co) {
-            "in"
-        } else {
-            "OUT"
-        }
-    );
+    beside("CO L/min", m.co, "textbook", textbook);
     check("CO L/min", m.co, (4.0, 7.0), &mut failures);
     check(
         "CVP mmHg",
@@ -153,17 +153,7 @@ fn baseline_cardiac_and_venous_targets() {
         (num(&a[0]) - 2.0 * num(&a[1]), num(&a[0]) + 2.0 * num(&a[1]))
     };
     let (male, female) = (rvef("male"), rvef("female"));
-    println!(
-        "RV EF {:.1} % (male {}–{}: {})",
-        m.rv_ef,
-        male.0,
-        male.1,
-        if (male.0..=male.1).contains(&m.rv_ef) {
-            "in"
-        } else {
-            "OUT"
-        }
-    );
+    beside("RV EF %", m.rv_ef, "male", male);
     check(
         "RV EF %",
         m.rv_ef,

@@ -138,7 +138,7 @@ fn quick_all_corners_and_500_prior_samples() {
 }
 
 #[test]
-#[ignore = "628 simulations (~10 min on 1 core in release); cardiotwin bench robustness --preset fast; known failure: 1 of 628 on simulator version 2 (corner 81, HR 150, softest walls, Ees 5: not periodic at the 130-cycle cap, PPG change 0.11 % of its range against 0.1 %)"]
+#[ignore = "628 simulations (~11 min on 1 core in release); cardiotwin bench robustness --preset fast"]
 fn fast_all_corners_and_500_prior_samples() {
     full("fast");
 }

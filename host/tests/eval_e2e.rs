@@ -147,6 +147,29 @@ fn evaluate_a_toy_run() {
     assert_eq!(json["combos"].as_array().map(|a| a.len()), Some(2));
     let again = read_json(&ev.join("ppg/seed0/metrics.json"));
     assert_eq!(again["metrics"], per["metrics"]);
+    assert_eq!(json["split"], "test");
+    // --split val evaluates the validation records and the report says so.
+    let ev_val = dir.join("eval-val");
+    let val: serde_json::Value = serde_json::from_str(&run(&[
+        "evaluate",
+        "--run",
+        &s(&runp),
+        "--samples",
+        "60",
+        "--split",
+        "val",
+        "--out",
+        &s(&ev_val),
+        "--quiet",
+        "--json",
+    ]))
+    .expect("--json prints JSON");
+    assert_eq!(val["split"], "val");
+    let per_val = read_json(&ev_val.join("ppg/seed0/metrics.json"));
+    assert_eq!(per_val["test_index"], split["val"]);
+    assert_ne!(split["val"], split["test"]);
+    let report = std::fs::read_to_string(ev_val.join("report.md")).expect("report");
+    assert!(report.contains("**Validation set**"), "{report}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -1,6 +1,6 @@
 //! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
 //! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) on a grid graded by wave
-//! speed (the stiffest vessel at dx 0.7 cm, softer ones finer), stop when the
+//! speed (the stiffest vessel at dx 0.6 cm, softer ones finer), stop when the
 //! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS and the PPG by less
 //! than 0.1 % of its range from one cycle to the next (or have stopped falling below 5×
 //! that) and no cycle-mean 0D volume by more than 0.05 mL (at most 100 cycles), then
@@ -41,6 +41,10 @@
 //! CPU per simulation over prior samples 11–20 of `simulate --prior-sample`: 1.07 s
 //! uniform 0.5, 1.06 s graded 0.7, 1.25 s graded 0.6, which gave 2.12, 1.91, 2.52 and
 //! 1.64 %). Halving the Courant number instead made it worse (3.20 → 3.52 %).
+//! Simulator version 2 (the calibrated heart) left one of 20 samples over the bound at
+//! graded 0.7 (APW 2.11 % at HR 121, `bench closed-loop --samples 20`, prior seed
+//! 2026); graded 0.6 brings all 20 within 1 % / 2 % (APW at most 1.95 %, biomarkers
+//! 0.76 %) for 1.05 s instead of 0.90 s per simulation on average, so `fast` uses 0.6.
 //!
 //! `paper` is itself not grid-converged to the 2 % the fast-vs-paper bound asks for on
 //! the high-HR samples where `fast` misses it. Against a uniform dx 0.025 cm run (Courant
@@ -140,7 +144,7 @@ impl Preset {
             },
             "fast" => Self {
                 name: "fast",
-                dx: 0.7,
+                dx: 0.6,
                 time_step: TimeStep::Cfl { courant: 0.9 },
                 cycles_min: 4,
                 cycles_max: 100,

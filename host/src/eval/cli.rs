@@ -1,7 +1,7 @@
 //! `cardiotwin evaluate`: every (combination, seed) model of a run on its test set.
 
 use super::display_name;
-use super::evaluate::{EvalOptions, RunEvaluation, Summary, evaluate_run};
+use super::evaluate::{EvalOptions, EvalSplit, RunEvaluation, Summary, evaluate_run};
 use super::report::{ReportContext, write_figures, write_report};
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
@@ -27,6 +27,10 @@ pub struct EvaluateArgs {
     /// Evaluate only the first N test cases.
     #[arg(long)]
     pub max_test: Option<usize>,
+    /// Held-out split: `test` (results) or `val` (the validation records, for choosing
+    /// training settings without looking at the test set).
+    #[arg(long, value_enum, default_value_t = EvalSplit::Test)]
+    pub split: EvalSplit,
     /// Print the summary as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -99,6 +103,7 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         seed: args.seed,
         dataset: args.dataset.clone(),
         max_test: args.max_test,
+        split: args.split,
         progress: !args.quiet,
         ..EvalOptions::default()
     };

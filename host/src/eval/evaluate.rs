@@ -45,8 +45,33 @@ pub struct EvalOptions {
     pub dataset: Option<PathBuf>,
     /// Evaluate only the first N test cases (quick looks; the report says so).
     pub max_test: Option<usize>,
+    /// Which held-out records are evaluated.
+    pub split: EvalSplit,
     /// Progress bars.
     pub progress: bool,
+}
+
+/// The held-out records an evaluation uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalSplit {
+    /// The test split: the records reported as results.
+    #[default]
+    Test,
+    /// The validation split, for choosing training settings without looking at the
+    /// test set. Training saw it (early stopping, the rate plateau), so its metrics
+    /// are slightly optimistic and are not results.
+    Val,
+}
+
+impl EvalSplit {
+    /// Its name in files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalSplit::Test => "test",
+            EvalSplit::Val => "val",
+        }
+    }
 }
 
 impl Default for EvalOptions {
@@ -58,6 +83,7 @@ impl Default for EvalOptions {
             tarp_levels: 51,
             dataset: None,
             max_test: None,
+            split: EvalSplit::Test,
             progress: true,
         }
     }
@@ -255,7 +281,8 @@ pub struct ModelMetrics {
     pub eval_seed: u64,
     /// Window offset of the test windows.
     pub eval_offset: u64,
-    /// Dataset record index of each test case.
+    /// Dataset record index of each evaluated case (the test split's, or the
+    /// validation split's under [`EvalSplit::Val`]).
     pub test_index: Vec<u64>,
     /// Wall seconds of sampling and metrics.
     pub seconds: f64,
@@ -375,6 +402,9 @@ pub struct Summary {
     pub dataset_identity: (String, String, u64, u64),
     /// Training configuration name.
     pub config: String,
+    /// The held-out split evaluated (`test` unless chosen otherwise).
+    #[serde(default)]
+    pub split: EvalSplit,
     /// Test cases evaluated.
     pub n_test: usize,
     /// Test cases in the split (before `max_test` and preprocessing rejects).
@@ -531,7 +561,11 @@ pub fn evaluate_run(run: &Path, out: &Path, opts: &EvalOptions) -> Result<RunEva
     let info = read_run_info(run)?;
     let dataset = run_dataset(run, &info, opts.dataset.as_deref())?;
     let split = Split::read(&run.join("split.json"))?;
-    let mut wanted = split.test.clone();
+    let held_out = match opts.split {
+        EvalSplit::Test => &split.test,
+        EvalSplit::Val => &split.val,
+    };
+    let mut wanted = held_out.clone();
     if let Some(k) = opts.max_test {
         wanted.truncate(k);
     }
@@ -540,13 +574,14 @@ pub fn evaluate_run(run: &Path, out: &Path, opts: &EvalOptions) -> Result<RunEva
         .filter(|k| info.combos.iter().any(|c| c.signals().contains(k)))
         .collect();
     eprintln!(
-        "evaluate: loading {} test records of {}",
+        "evaluate: loading {} {} records of {}",
         wanted.len(),
+        opts.split.name(),
         dataset.display()
     );
     let records = load_records(&dataset, &wanted, &kinds)?;
     if records.is_empty() {
-        bail!("{}: no usable test records", run.display());
+        bail!("{}: no usable {} records", run.display(), opts.split.name());
     }
     let d = records.n_biomarkers;
     let n = records.len();
@@ -645,8 +680,9 @@ pub fn evaluate_run(run: &Path, out: &Path, opts: &EvalOptions) -> Result<RunEva
         dataset: dataset.display().to_string(),
         dataset_identity: info.dataset_identity.clone(),
         config: info.config.clone(),
+        split: opts.split,
         n_test: n,
-        n_test_split: split.test.len(),
+        n_test_split: held_out.len(),
         rejected_test: records.rejected.len(),
         samples: opts.samples,
         seed: opts.seed,

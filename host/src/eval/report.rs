@@ -4,7 +4,7 @@
 //! The paper's numbers are `host/data/paper_results.toml` (Tables 2 and 3 of the seed
 //! text, §III), compiled into the binary.
 
-use super::evaluate::{ComboSummary, RunEvaluation, Summary};
+use super::evaluate::{ComboSummary, EvalSplit, RunEvaluation, Summary};
 use super::figures::{self, BarMetric, FIG3_PAIRS};
 use super::metrics::{BIMODALITY_THRESHOLD, mean_sd};
 use super::{FIGURE_BIOMARKERS, display_name};
@@ -576,9 +576,15 @@ pub fn write_report(out: &Path, ev: &RunEvaluation, ctx: &ReportContext) -> Resu
         "- Run `{}`, dataset `{}` ({sim}, preset `{preset}`, prior seed {pseed}, {n} simulations), training config `{}`.",
         s.run, s.dataset, s.config
     );
+    let set = match s.split {
+        EvalSplit::Test => "Test set",
+        EvalSplit::Val => {
+            "**Validation set** (training used it for early stopping and the rate plateau: these numbers are for choosing settings, not results)"
+        }
+    };
     let _ = writeln!(
         r,
-        "- Test set: {} cases evaluated ({} in the split, {} rejected by preprocessing); {} posterior draws per case, sampling seed {}; {} seed(s) per combination.",
+        "- {set}: {} cases evaluated ({} in the split, {} rejected by preprocessing); {} posterior draws per case, sampling seed {}; {} seed(s) per combination.",
         s.n_test, s.n_test_split, s.rejected_test, s.samples, s.seed, seeds
     );
     if !s.training.is_empty() {

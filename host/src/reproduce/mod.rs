@@ -27,7 +27,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
-//! | `paper` | `fast` (dx 0.7 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
+//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
 //! Cost on 2 idle cores (measured, `quick`, simulator version 2, 652 s in all): the
 //! dataset 345 s (5.79 simulations/s, none failing); training 268 s for the 7
@@ -36,7 +36,7 @@
 //! float-vs-quantised check 25 s; the sensitivity section a few seconds. (The
 //! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
 //! dataset, for the same accuracy.)
-//! `paper`: 10,000 `fast` simulations (≈ 0.9 s each per core) and up to 5000 epochs
+//! `paper`: 10,000 `fast` simulations (≈ 1.05 s each per core) and up to 5000 epochs
 //! × 21 models: days on 2 cores; meant for a bigger machine (`--jobs`).
 //!
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on

@@ -198,6 +198,8 @@ fn reproduce_runs_and_reuses_stages() {
         "200",
         "--epochs",
         "2",
+        "--device-epochs",
+        "3",
         "--seeds",
         "1",
         "--samples",
@@ -217,6 +219,10 @@ fn reproduce_runs_and_reuses_stages() {
     // ppg+apw+bcg model: no separate device training.
     assert_eq!(names, ["dataset", "train", "evaluate", "export"]);
     assert_eq!(read_json(&out.join("run/run.json"))["config"], "device");
+    // The exported combination trains for its own epoch cap, the others for --epochs.
+    let trained = read_json(&out.join("run/metrics.json"));
+    assert_eq!(trained["ppg"]["seed0"]["epochs"], 2, "{trained}");
+    assert_eq!(trained["ppg+apw+bcg"]["seed0"]["epochs"], 3, "{trained}");
     // The exported wearable model loads with the firmware library, and its
     // float-vs-quantised table is in the report.
     let ctm = std::fs::read(out.join("export/device.ctm")).expect("device.ctm");

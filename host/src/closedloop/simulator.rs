@@ -13,12 +13,17 @@ pub struct ClosedLoopSimulator {
 }
 
 impl Simulator for ClosedLoopSimulator {
-    /// `closed-loop-0d1d N (preset)`. N counts changes of the model's outputs, so a
-    /// dataset is never resumed or merged across them: 2 is the Weissler-timed
-    /// contraction with Set B's valve resistances (`host/data/cardiovascular/README.md`),
-    /// 1 the heart before it.
+    /// `closed-loop-0d1d N (preset, dx D cm)`. N counts changes of the model's
+    /// outputs, so a dataset is never resumed or merged across them: 2 is the
+    /// Weissler-timed contraction with Set B's valve resistances
+    /// (`host/data/cardiovascular/README.md`), 1 the heart before it. The preset's grid
+    /// spacing is named too, because changing it changes the outputs (`fast` went from
+    /// 0.7 to 0.6 cm within version 2; datasets made before carry no spacing).
     fn version(&self) -> String {
-        format!("closed-loop-0d1d 2 ({})", self.preset.name)
+        format!(
+            "closed-loop-0d1d 2 ({}, dx {} cm)",
+            self.preset.name, self.preset.dx
+        )
     }
 
     fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure> {
@@ -40,5 +45,23 @@ impl Simulator for ClosedLoopSimulator {
             signals: run.signals,
             biomarkers: run.biomarkers,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn version_names_the_preset_and_its_grid() {
+        let v = |name: &str| {
+            ClosedLoopSimulator {
+                preset: Preset::named(name).unwrap(),
+            }
+            .version()
+        };
+        assert_eq!(v("fast"), "closed-loop-0d1d 2 (fast, dx 0.6 cm)");
+        assert_eq!(v("quick"), "closed-loop-0d1d 2 (quick, dx 1 cm)");
+        assert_eq!(v("paper"), "closed-loop-0d1d 2 (paper, dx 0.1 cm)");
     }
 }

@@ -40,6 +40,10 @@ pub struct TrainArgs {
     /// Override of `train.max_epochs`.
     #[arg(long)]
     pub max_epochs: Option<usize>,
+    /// Per-combination epoch caps overriding `train.max_epochs` (and `--max-epochs`)
+    /// for those combinations, e.g. `ppg+apw+bcg=100`; comma-separated.
+    #[arg(long, default_value = "")]
+    pub combo_epochs: String,
     /// Run directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -103,10 +107,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
+    let combo_epochs = parse_combo_epochs(&args.combo_epochs)?;
     let outcomes = train_run(
         &args.dataset,
         &combos,
         &cfg,
+        &combo_epochs,
         args.seeds,
         &args.out,
         !args.quiet,
@@ -131,17 +137,42 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// Parses `--combo-epochs` (`COMBO=N,COMBO=N`, empty for none) into combination name
+/// → epoch cap.
+pub fn parse_combo_epochs(text: &str) -> Result<BTreeMap<String, usize>> {
+    let mut caps = BTreeMap::new();
+    for item in text.split(',').map(str::trim).filter(|t| !t.is_empty()) {
+        let Some((combo, n)) = item.split_once('=') else {
+            bail!("--combo-epochs: '{item}' is not COMBO=EPOCHS");
+        };
+        let combo = Combo::parse(combo.trim())?;
+        let n: usize = n.trim().parse().ok().filter(|&n| n > 0).with_context(|| {
+            format!("--combo-epochs: '{item}' needs a positive whole number of epochs")
+        })?;
+        caps.insert(combo.name(), n);
+    }
+    Ok(caps)
+}
+
 /// Trains every (combo, seed) into `out` (library form of the command), `jobs` models
-/// at a time, each on its share of the rayon threads.
+/// at a time, each on its share of the rayon threads. `combo_epochs` caps the epochs of
+/// the combinations it names instead of `cfg.train.max_epochs`.
 pub fn train_run(
     dataset: &Path,
     combos: &[Combo],
     cfg: &NpeConfig,
+    combo_epochs: &BTreeMap<String, usize>,
     seeds: u64,
     out: &Path,
     progress: bool,
     jobs: usize,
 ) -> Result<Vec<TrainOutcome>> {
+    if let Some(name) = combo_epochs
+        .keys()
+        .find(|name| !combos.iter().any(|c| &c.name() == *name))
+    {
+        bail!("epoch cap for {name}, which this run does not train");
+    }
     let m = read_manifest(dataset)?;
     if !m.complete() {
         bail!(
@@ -219,14 +250,23 @@ pub fn train_run(
         stop_after: None,
         bars: Some(indicatif::MultiProgress::new()),
     };
-    // Models in the order reported; trained costliest first (most signals) so that
-    // parallel jobs finish together.
+    // Models in the order reported; trained costliest first (signals × epochs: an epoch
+    // costs about the same per signal) so that parallel jobs finish together.
     let models: Vec<(&Combo, u64)> = combos
         .iter()
         .flat_map(|c| (0..seeds).map(move |k| (c, k)))
         .collect();
+    let epochs_of = |c: &Combo| {
+        combo_epochs
+            .get(&c.name())
+            .copied()
+            .unwrap_or(cfg.train.max_epochs)
+    };
     let mut queue: Vec<usize> = (0..models.len()).collect();
-    queue.sort_by_key(|&i| std::cmp::Reverse(models[i].0.signals().len()));
+    queue.sort_by_key(|&i| {
+        let c = models[i].0;
+        std::cmp::Reverse(c.signals().len() * epochs_of(c))
+    });
     let jobs = jobs.clamp(1, models.len().max(1));
     let threads = (rayon::current_num_threads() / jobs).max(1);
     let next = std::sync::Mutex::new(queue.into_iter());
@@ -253,8 +293,12 @@ pub fn train_run(
             let (combo, k) = models[i];
             let seed = cfg.train.seed + k;
             let dir = model_dir(out, combo, k);
+            let model_opts = TrainOptions {
+                max_epochs: combo_epochs.get(&combo.name()).copied(),
+                ..opts.clone()
+            };
             let r = pool
-                .install(|| train_model(&data, combo, cfg, seed, &dir, &opts))
+                .install(|| train_model(&data, combo, cfg, seed, &dir, &model_opts))
                 .with_context(|| format!("training {combo} seed {seed}"));
             if let Ok(o) = &r {
                 let line = format!(
@@ -297,4 +341,26 @@ pub fn train_run(
         bail!("training stopped before every model was trained");
     }
     Ok(outcomes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn combo_epochs_parse_and_name_bad_items() {
+        assert!(parse_combo_epochs("").unwrap().is_empty());
+        let caps = parse_combo_epochs("ppg+apw+bcg=100, ppg=5").unwrap();
+        assert_eq!(caps.get("ppg+apw+bcg"), Some(&100));
+        assert_eq!(caps.get("ppg"), Some(&5));
+        for (bad, says) in [
+            ("ppg+apw+bcg", "not COMBO=EPOCHS"),
+            ("ppg=0", "positive whole number"),
+            ("ppg=ten", "positive whole number"),
+        ] {
+            let e = format!("{:#}", parse_combo_epochs(bad).unwrap_err());
+            assert!(e.contains(says) && e.contains(bad), "{bad}: {e}");
+        }
+        assert!(parse_combo_epochs("ecg=3").is_err());
+    }
 }

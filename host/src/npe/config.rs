@@ -381,7 +381,7 @@ impl TrainConfig {
     /// batch 32 (4× the steps per epoch of the paper's 128 — at 1,600 training records
     /// the paper's batch gives 13 steps an epoch and 80 epochs leave the CNN barely
     /// trained), lr 2e-3 with a plateau patience of 3, and biomarker jitter σ = 0.2
-    /// fading linearly to 0 over the epochs.
+    /// fading linearly over the epochs to a floor of 0.05.
     ///
     /// Measured on the 2000-simulation `quick` dataset, ppg+apw+bcg, 200 test cases ×
     /// 300 draws (mean R² over the 13, biomarkers with R² ≥ 0.9, mean MACE): paper
@@ -393,11 +393,23 @@ impl TrainConfig {
     /// early (plateau patience 1 or 2, or σ = 0.02) lowers the loss and ruins the
     /// embedding: mean R² 0.40–0.67 — the flow learns the 7-dimensional manifold of
     /// the 13 biomarkers before the CNN learns the signals.
+    ///
+    /// The floor and `reproduce --preset quick`'s 100 epochs for the exported
+    /// ppg+apw+bcg model were chosen on the *validation* split (`evaluate --split val`,
+    /// simulator version 2, `quick` dataset, `device` size, 4 seeds, 300 draws; mean R²
+    /// / biomarkers at R² ≥ 0.9 in the seed mean / mean MACE ± sd over seeds): 40 epochs
+    /// without a floor (the earlier setting) 0.855 / 7 / 0.066 ± 0.030; 40 epochs, floor
+    /// 0.05: 0.859 / 7 / 0.055 ± 0.009; 55 epochs 0.870 / 8 / 0.060; 100 epochs 0.889 /
+    /// 9 / 0.082 ± 0.015, over-confident (coverage bias −0.08 to −0.12 on 9 biomarkers);
+    /// 100 epochs, floor 0.02: 0.888 / 10 / 0.073 ± 0.017; **100 epochs, floor 0.05:
+    /// 0.892 / 10 / 0.065 ± 0.005** (coverage bias within ±0.07 except HR +0.13 and
+    /// MAP +0.25, whose posteriors are narrower than the floor).
     pub fn small_data() -> Self {
         Self {
             lr: 2e-3,
             batch_size: 32,
             theta_noise: 0.2,
+            theta_noise_min: 0.05,
             theta_noise_fade: NoiseFade::Epochs,
             plateau: PlateauConfig {
                 patience: 3,

@@ -26,7 +26,7 @@
 //!
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
-//! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs | 1 | 300 |
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
 //! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
 //! Cost on 2 idle cores (measured, `quick`, simulator version 2, 652 s in all): the
@@ -54,6 +54,7 @@ use crate::export::fidelity;
 use crate::npe::cli::{default_jobs, model_dir, train_run};
 use crate::npe::{Combo, NpeConfig};
 use anyhow::{Context, Result, bail};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -72,9 +73,14 @@ pub struct ReproduceArgs {
     /// Override: simulations.
     #[arg(long)]
     pub n: Option<u64>,
-    /// Override: maximum training epochs.
+    /// Override: maximum training epochs of every combination (with `--device-epochs`,
+    /// of every other one).
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// Override: maximum epochs of the exported combination (ppg+apw+bcg) when the run
+    /// trains it for the export (`quick`).
+    #[arg(long)]
+    pub device_epochs: Option<usize>,
     /// Override: seeds per combination.
     #[arg(long)]
     pub seeds: Option<u64>,
@@ -112,6 +118,11 @@ pub struct Plan {
     pub export_from_run: bool,
     /// Maximum epochs (None: the configuration's 5000 with early stopping).
     pub max_epochs: Option<usize>,
+    /// Maximum epochs of the exported combination, where the run's own model is the
+    /// export (None: `max_epochs`). Training runs one model per core, costliest first,
+    /// so the longer run of the one three-signal model overlaps the others' epochs.
+    #[serde(default)]
+    pub device_epochs: Option<usize>,
     /// Seeds per combination.
     pub seeds: u64,
     /// Posterior draws per test case.
@@ -132,6 +143,7 @@ impl Plan {
                 config: "device".into(),
                 export_from_run: true,
                 max_epochs: Some(40),
+                device_epochs: Some(DEVICE_EPOCHS_QUICK),
                 seeds: 1,
                 samples: 300,
                 combos: "all".into(),
@@ -144,6 +156,7 @@ impl Plan {
                 config: "paper".into(),
                 export_from_run: false,
                 max_epochs: None,
+                device_epochs: None,
                 seeds: 3,
                 samples: 1000,
                 combos: "all".into(),
@@ -154,7 +167,21 @@ impl Plan {
             p.n = n;
         }
         if let Some(e) = args.epochs {
+            // One cap for every combination unless --device-epochs says otherwise.
             p.max_epochs = Some(e);
+            p.device_epochs = None;
+        }
+        if let Some(e) = args.device_epochs {
+            if !p.export_from_run {
+                bail!(
+                    "--device-epochs: reproduce --preset {} trains its exported model separately (with --epochs)",
+                    p.preset
+                );
+            }
+            if e == 0 {
+                bail!("--device-epochs must be at least 1");
+            }
+            p.device_epochs = Some(e);
         }
         if let Some(s) = args.seeds {
             p.seeds = s;
@@ -198,12 +225,17 @@ impl Plan {
             self.seeds,
             self.samples
         )];
+        if let (true, Some(e)) = (self.export_from_run, self.device_epochs) {
+            v.push(format!(
+                "The exported combination, {DEVICE_COMBO}, is capped at {e} epochs instead (its jitter annealed over them): it is the model the wearable runs, and two training jobs at once let its longer run overlap the other six combinations' epochs."
+            ));
+        }
         if self.preset == "quick" {
-            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly to 0 over the epochs — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+            v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (100 for the exported ppg+apw+bcg model; batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly over the epochs to a floor of 0.05 — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal; these settings were chosen on the validation split, not on this test set), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.sim != "paper" {
             v.push(format!(
-                "Simulator preset `{}` instead of the paper's fixed dt = 1e-5 s, dx = 0.1 cm, 30 cycles (`paper`); `fast` agrees with `paper` to ≤ 0.5 % on the baseline biomarkers (see the closed-loop docs).",
+                "Simulator preset `{}` instead of the paper's fixed dt = 1e-5 s, dx = 0.1 cm, 30 cycles (`paper`); `fast` agrees with `paper` within 1 % on every biomarker and 2 % (normalised RMS) on every signal over 20 prior samples (`cardiotwin bench closed-loop`; see the closed-loop docs).",
                 self.sim
             ));
         }
@@ -307,6 +339,12 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     }
     cfg.validate()?;
     let combos = Combo::parse_list(&plan.combos)?;
+    let mut combo_epochs = BTreeMap::new();
+    if let (true, Some(e)) = (plan.export_from_run, plan.device_epochs)
+        && combos.iter().any(|c| c.name() == DEVICE_COMBO)
+    {
+        combo_epochs.insert(DEVICE_COMBO.to_string(), e);
+    }
     let all_done = combos.iter().all(|c| {
         (0..plan.seeds).all(|k| {
             let d = model_dir(run, c, k);
@@ -317,6 +355,7 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
         dataset,
         &combos,
         &cfg,
+        &combo_epochs,
         plan.seeds,
         run,
         !quiet,
@@ -341,6 +380,9 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
 /// The combination the wearable runs and `reproduce` exports.
 const DEVICE_COMBO: &str = "ppg+apw+bcg";
 
+/// `quick`'s epoch cap for [`DEVICE_COMBO`] (the other combinations get 40).
+const DEVICE_EPOCHS_QUICK: usize = 100;
+
 /// Trains the `device`-config model of [`DEVICE_COMBO`] beside a run whose own
 /// configuration is too large for the wearable (same dataset, split, epoch cap and first
 /// seed as the run's models).
@@ -358,6 +400,7 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         dataset,
         std::slice::from_ref(&combo),
         &cfg,
+        &BTreeMap::new(),
         1,
         run,
         !quiet,

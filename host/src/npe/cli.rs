@@ -110,10 +110,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let combo_epochs = parse_combo_epochs(&args.combo_epochs)?;
     let outcomes = train_run(
         &args.dataset,
-        &combos,
+        &RunModels {
+            combos: &combos,
+            seeds: args.seeds,
+            combo_epochs: &combo_epochs,
+        },
         &cfg,
-        &combo_epochs,
-        args.seeds,
         &args.out,
         !args.quiet,
         args.jobs.unwrap_or_else(default_jobs),
@@ -137,6 +139,18 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// Which models a run trains: every combination × `seeds`, each for the configuration's
+/// `train.max_epochs` unless `combo_epochs` caps its combination otherwise.
+#[derive(Debug, Clone, Copy)]
+pub struct RunModels<'a> {
+    /// Combinations.
+    pub combos: &'a [Combo],
+    /// Seeds per combination.
+    pub seeds: u64,
+    /// Combination name → epoch cap.
+    pub combo_epochs: &'a BTreeMap<String, usize>,
+}
+
 /// Parses `--combo-epochs` (`COMBO=N,COMBO=N`, empty for none) into combination name
 /// → epoch cap.
 pub fn parse_combo_epochs(text: &str) -> Result<BTreeMap<String, usize>> {
@@ -155,18 +169,20 @@ pub fn parse_combo_epochs(text: &str) -> Result<BTreeMap<String, usize>> {
 }
 
 /// Trains every (combo, seed) into `out` (library form of the command), `jobs` models
-/// at a time, each on its share of the rayon threads. `combo_epochs` caps the epochs of
-/// the combinations it names instead of `cfg.train.max_epochs`.
+/// at a time, each on its share of the rayon threads.
 pub fn train_run(
     dataset: &Path,
-    combos: &[Combo],
+    models: &RunModels,
     cfg: &NpeConfig,
-    combo_epochs: &BTreeMap<String, usize>,
-    seeds: u64,
     out: &Path,
     progress: bool,
     jobs: usize,
 ) -> Result<Vec<TrainOutcome>> {
+    let RunModels {
+        combos,
+        seeds,
+        combo_epochs,
+    } = *models;
     if let Some(name) = combo_epochs
         .keys()
         .find(|name| !combos.iter().any(|c| &c.name() == *name))

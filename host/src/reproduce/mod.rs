@@ -51,7 +51,7 @@ use crate::eval::report::{ReportContext, StageTime};
 use crate::export::card::{ModelCard, card_path};
 use crate::export::cli::{ExportOptions, export_model};
 use crate::export::fidelity;
-use crate::npe::cli::{default_jobs, model_dir, train_run};
+use crate::npe::cli::{RunModels, default_jobs, model_dir, train_run};
 use crate::npe::{Combo, NpeConfig};
 use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;
@@ -353,10 +353,12 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     });
     let outcomes = train_run(
         dataset,
-        &combos,
+        &RunModels {
+            combos: &combos,
+            seeds: plan.seeds,
+            combo_epochs: &combo_epochs,
+        },
         &cfg,
-        &combo_epochs,
-        plan.seeds,
         run,
         !quiet,
         default_jobs(),
@@ -398,10 +400,12 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         && model_dir(run, &combo, 0).join("metrics.json").is_file();
     let outcomes = train_run(
         dataset,
-        std::slice::from_ref(&combo),
+        &RunModels {
+            combos: std::slice::from_ref(&combo),
+            seeds: 1,
+            combo_epochs: &BTreeMap::new(),
+        },
         &cfg,
-        &BTreeMap::new(),
-        1,
         run,
         !quiet,
         1,

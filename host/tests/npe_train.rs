@@ -112,6 +112,14 @@ fn same_seed_same_losses_and_resume_equals_uninterrupted() {
     );
     assert_eq!(oa.best_val_loss.to_bits(), or.best_val_loss.to_bits());
     assert!(!r.join("checkpoint").exists());
+    // A finished model is not reused under another configuration.
+    let mut longer = cfg.clone();
+    longer.train.max_epochs += 1;
+    let e = format!(
+        "{:#}",
+        train_model(&data, &combo, &longer, 7, &r, &quiet(None)).expect_err("refused")
+    );
+    assert!(e.contains("another configuration"), "{e}");
     // The biomarker jitter changes training (and only training).
     let mut clean = cfg.clone();
     clean.train.theta_noise = 0.0;

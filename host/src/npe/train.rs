@@ -537,6 +537,22 @@ pub fn train_model(
         cfg.train.max_epochs = e;
     }
     cfg.validate()?;
+    // A model (finished or checkpointed) is only reused or resumed under the
+    // configuration it was started with: another epoch cap or jitter floor is another
+    // model, not a continuation.
+    let config_path = dir.join(files::CONFIG);
+    let config = cfg.to_toml()?;
+    if config_path.is_file() {
+        let before = std::fs::read_to_string(&config_path)
+            .with_context(|| format!("cannot read {}", config_path.display()))?;
+        if before != config {
+            bail!(
+                "{} was trained with another configuration than this run asks for ({}); use a new run directory",
+                dir.display(),
+                config_path.display()
+            );
+        }
+    }
     let metrics_path = dir.join(files::METRICS);
     if metrics_path.is_file() && dir.join(files::WEIGHTS).is_file() {
         let done: TrainOutcome = read_json(&metrics_path)?;
@@ -544,8 +560,8 @@ pub fn train_model(
             return Ok(done);
         }
     }
-    std::fs::write(dir.join(files::CONFIG), cfg.to_toml()?)
-        .with_context(|| format!("cannot write {}", dir.join(files::CONFIG).display()))?;
+    std::fs::write(&config_path, config)
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
     let device = default_device().autodiff();
     let plain = default_device();
     let d = data.scaler.dim();

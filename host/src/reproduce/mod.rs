@@ -29,11 +29,12 @@
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
 //! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
-//! Cost on 2 idle cores (measured, `quick`, simulator version 2, 652 s in all): the
-//! dataset 345 s (5.79 simulations/s, none failing); training 268 s for the 7
-//! device-size models at 40 epochs, two at a time on one thread each (528 s of
-//! single-thread epochs); evaluation 14 s; the export with its 300-draw
-//! float-vs-quantised check 25 s; the sensitivity section a few seconds. (The
+//! Cost on 2 idle cores (measured, `quick`, simulator version 2, 771 s in all): the
+//! dataset 345 s (5.80 simulations/s, none failing); training 385 s for the 7
+//! device-size models (ppg+apw+bcg 100 epochs, the others 40), two at a time on one
+//! thread each (742 s of single-thread epochs; at 40 epochs for all, 268 s); evaluation
+//! 14 s; the export with its 300-draw float-vs-quantised check 27 s; the sensitivity
+//! section a few seconds. (The
 //! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
 //! dataset, for the same accuracy.)
 //! `paper`: 10,000 `fast` simulations (≈ 1.05 s each per core) and up to 5000 epochs
@@ -339,10 +340,9 @@ fn train_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<S
     }
     cfg.validate()?;
     let combos = Combo::parse_list(&plan.combos)?;
+    // Plan::of makes sure an exporting run trains DEVICE_COMBO.
     let mut combo_epochs = BTreeMap::new();
-    if let (true, Some(e)) = (plan.export_from_run, plan.device_epochs)
-        && combos.iter().any(|c| c.name() == DEVICE_COMBO)
-    {
+    if let (true, Some(e)) = (plan.export_from_run, plan.device_epochs) {
         combo_epochs.insert(DEVICE_COMBO.to_string(), e);
     }
     let all_done = combos.iter().all(|c| {

@@ -161,7 +161,7 @@ fn the_tree_builds_a_valid_1d_network() {
         delta: 0.1,
         r2_scale: 1.5,
         c_scale: 0.5,
-        p0: 0.0,
+        p0: cardiotwin::anatomy::tree::REFERENCE_PRESSURE_DYN_CM2,
         p_venous: 5.0 * 1333.22,
     };
     let net = t.network(&settings);
@@ -169,17 +169,38 @@ fn the_tree_builds_a_valid_1d_network() {
     let topo = net.topology().expect("topology");
     assert_eq!(topo.outlets.len(), 28);
     let a = t.by_name("R. ulnar II").unwrap();
-    let (_, r2, c) = a.windkessel.unwrap();
+    let (r1_src, r2_src, c) = a.windkessel.unwrap();
     let wk = net.vessels[a.index - 1].windkessel.as_ref().unwrap();
-    let f = t.r2_calibration();
-    assert_eq!(wk.r2, Some(1.5 * f * r2));
-    // The calibrated total is the documented one; the source's own is 1.417.
+    let f = t.resistance_factor();
+    // R1 is the terminal vessel's characteristic impedance at the prior's centre,
+    // computed here from its own definition: c0² = (2/3)(k1·exp(k2·r0) + k3)/ρ.
+    let r0: f64 = 0.22;
+    assert_eq!(a.radius, r0);
+    let eh = 3.25e6 * (-10.0 * r0).exp() + 3.25e5;
+    let zc = 1.06 * (2.0 / 3.0 * eh / 1.06).sqrt() / (std::f64::consts::PI * r0 * r0);
+    assert!((wk.r1 - zc).abs() < 1e-9 * zc, "R1 {} vs Zc {zc}", wk.r1);
+    // R2 is the rest of the calibrated total, times r2_scale.
+    let r2 = wk.r2.expect("R2");
+    assert!((r2 / 1.5 - (f * (r1_src + r2_src) - zc)).abs() < 1e-9 * r2);
+    // The calibrated parallel total is the documented one; the source's own is 1.417.
     let total = t.parallel_terminal_resistance(f) / 1333.22;
     assert!(
         (total - cardiotwin::anatomy::tree::TERMINAL_RESISTANCE_MMHG_S_ML).abs() < 1e-9,
         "{total}"
     );
     assert!((t.parallel_terminal_resistance(1.0) / 1333.22 - 1.417).abs() < 0.01);
-    assert!(f > 0.4 && f < 0.8, "R2 factor {f}");
+    assert!(f > 0.4 && f < 0.8, "resistance factor {f}");
+    // Every terminal keeps a positive R2, and R1 + R2 in parallel is the calibrated total
+    // whatever the impedances.
+    let wks = t.terminal_windkessels(1.06);
+    assert_eq!(wks.len(), 28);
+    assert!(
+        wks.iter().all(|&(r1, r2, _)| r1 > 0.0 && r2 > 2.0 * r1),
+        "{wks:?}"
+    );
+    let parallel = 1.0 / wks.iter().map(|&(r1, r2, _)| 1.0 / (r1 + r2)).sum::<f64>();
+    assert!((parallel / 1333.22 - total).abs() < 1e-9);
+    // The reference pressure reaches every vessel.
+    assert!(net.vessels.iter().all(|v| v.spec.p_ref == settings.p0));
     assert_eq!(wk.c, 0.5 * c);
 }

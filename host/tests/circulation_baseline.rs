@@ -13,9 +13,11 @@
 //!   file's textbook 25/10 mmHg PA and 120/80 mmHg brachial pressures);
 //! - PCWP 6–12 mmHg: textbook, not in the file (stated here, not sourced there).
 //!
-//! MAP/SBP/DBP are NOT met with these data; those checks are `#[ignore]`d with the
-//! measured cause, and the tests that do run check that cause (each pressure is exactly the
-//! flow times the resistance the data prescribe).
+//! Each pressure is the flow times the resistance the data prescribe (tested): with the
+//! source table's own terminal resistance (1.417 mmHg·s/ml, TL55's, tuned for CO 4.5
+//! L/min at MAP 107) the stand-in sat at 179/125 mmHg; with the calibrated total of
+//! simulator version 3 (0.71, `circulation_0d.toml` [lumped_arteries]) it is
+//! normotensive.
 
 use std::path::PathBuf;
 
@@ -167,7 +169,7 @@ fn baseline_cardiac_and_venous_targets() {
 #[test]
 fn baseline_pressures_follow_the_prescribed_resistances() {
     // MAP − CVP and mPAP − PCWP are CO times the series resistances in the data; this
-    // pins the cause of the out-of-range pressures (see the ignored tests) on the data.
+    // pins the aortic and pulmonary pressures on the resistances in the data.
     let (c, s) = baseline();
     let m = s.last;
     let p = c.params();
@@ -195,8 +197,6 @@ fn baseline_pressures_follow_the_prescribed_resistances() {
 }
 
 #[test]
-#[ignore = "known failure: MAP 148 mmHg (179/125) at CO 5.92 L/min; the lumped R = 1.417 \
-            mmHg s/ml of the 55-artery data (TL55, tuned for CO 4.5 at MAP 107) is too high"]
 fn baseline_aortic_pressure_in_issue_range() {
     let (_, s) = baseline();
     let m = s.last;

@@ -57,7 +57,10 @@ fn halving_dt_divides_the_error_by_sixteen() {
     }
     let reference = found.expect("a smooth window exists in a beat");
     let mut errors = Vec::new();
-    for steps in [16usize, 32, 64, 128] {
+    // dt from 2 ms down: the aortic valve's own time constant L/R (5e-4 / (0.018 + the
+    // 0.09 ejection resistance) = 4.6 ms) must be resolved before the error is
+    // asymptotic (at 4 ms the ratio is 22).
+    for steps in [32usize, 64, 128, 256] {
         let (y, _) = run(&c, window / steps as f64, steps);
         errors.push((window / steps as f64, err(&y, &reference)));
     }

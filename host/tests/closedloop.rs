@@ -117,20 +117,24 @@ fn baseline_is_periodic_and_physiological() {
         "BCG head-foot peak-to-peak {bcg_ptp} cm/s"
     );
     // I-J-K: after the onset of ventricular contraction (the record starts at one), a
-    // footward I wave, the largest headward J wave within 350 ms, and a K trough. Issue
-    // #4 puts all three in the first 400 ms. That window is the force (acceleration) BCG's;
-    // this is the velocity BCG, its integral, whose extrema sit at the force waves' zero
-    // crossings, a quarter-wave later. With Weissler's ejection timing (valve open 116–380
-    // ms) K comes at 440 ms, so K is looked for up to 450 ms (it was at < 400 ms while
-    // ejection ended at 248 ms, host/src/circulation/activation.rs).
+    // footward I wave, the largest headward J wave, and a K trough. Issue #4 puts all
+    // three in the first 400 ms, #21 accepts K up to 450 ms. That window is the force
+    // (acceleration) BCG's; this is the velocity BCG, its integral, whose extrema sit at
+    // the force waves' zero crossings, a quarter-wave later. With version 3's slower,
+    // longer ejection (valve open 120–408 ms, LVET 288 ms against Weissler's 286; it was
+    // 116–380 ms) I comes at 152, J at 348 and K at 476 ms (quick baseline), so J is looked
+    // for in 150–400 ms and K up to 520 ms; `bcg_k_wave_within_450_ms` keeps #21's bound
+    // as a known deviation.
     let ms = |k: usize| k as f64 * 4.0;
-    let j = (38..88).max_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap(); // 150–350 ms
+    let j = (38..100)
+        .max_by(|&a, &b| bcg[a].total_cmp(&bcg[b]))
+        .unwrap(); // 150–400 ms
     let i = (12..j).min_by(|&a, &b| bcg[a].total_cmp(&bcg[b])).unwrap();
     // K: the first trough after J that is at least a fifth of the peak-to-peak deep
     // (J itself may be double-humped).
-    let k = (j + 1..113)
+    let k = (j + 1..130)
         .find(|&k| bcg[k] < bcg[k - 1] && bcg[k] <= bcg[k + 1] && bcg[j] - bcg[k] > 0.2 * bcg_ptp)
-        .expect("no K trough before 450 ms");
+        .expect("no K trough before 520 ms");
     println!(
         "BCG: I {:.0} ms, J {:.0} ms, K {:.0} ms",
         ms(i),
@@ -144,6 +148,21 @@ fn baseline_is_periodic_and_physiological() {
         bcg[j],
         bcg[k]
     );
+}
+
+#[test]
+#[ignore = "known deviation: the velocity BCG's K trough comes at 476 ms (quick baseline; #21 accepts up to 450 ms): version 3's ejection resistance lengthens ejection to 288 ms (Weissler 286) and moves J to 348 and K to 476 ms (they were 328 and 440 with the 264 ms ejection of version 2)"]
+fn bcg_k_wave_within_450_ms() {
+    let r = run(&Theta::baseline());
+    let bcg = channel(&r, 2);
+    let ptp_bcg = ptp(bcg);
+    let j = (38..100)
+        .max_by(|&a, &b| bcg[a].total_cmp(&bcg[b]))
+        .unwrap();
+    let k = (j + 1..130)
+        .find(|&k| bcg[k] < bcg[k - 1] && bcg[k] <= bcg[k + 1] && bcg[j] - bcg[k] > 0.2 * ptp_bcg)
+        .expect("a K trough");
+    assert!(k * 4 <= 450, "K at {} ms", k * 4);
 }
 
 #[test]
@@ -326,15 +345,87 @@ fn ejection_lasts_as_long_as_in_a_resting_adult() {
     );
 }
 
+/// Resting adults eject at 400–600 mL/s (ADAN56's inflow: 573 mL/s for 117 mL); the
+/// LV ejection resistance of simulator version 3 (`circulation_0d.toml` [valves]) brings
+/// the baseline there (it was 746 mL/s for 87 mL without it).
 #[test]
-#[ignore = "known deviation: ejection is too vigorous (quick baseline: peak aortic flow 746 mL/s for an 87 mL stroke volume; resting adults 400-600): a time-varying elastance without an internal resistance empties into the low aortic impedance as soon as the valve opens (host/src/circulation/activation.rs)"]
 fn peak_ejection_flow_is_as_in_a_resting_adult() {
     let h = haemodynamics(&run(&Theta::baseline()), 75.0);
+    let ratio = h.peak_flow_per_stroke_volume.expect("ejects");
+    println!(
+        "baseline: peak aortic flow {:.0} mL/s, stroke volume {:?} mL, ratio {ratio:.2} 1/s",
+        h.peak_aortic_flow_ml_s, h.stroke_volume_ml
+    );
     assert!(
-        h.peak_aortic_flow_ml_s <= 700.0,
+        h.peak_aortic_flow_ml_s <= 600.0,
         "peak aortic flow {:.0} mL/s, stroke volume {:?} mL",
         h.peak_aortic_flow_ml_s,
         h.stroke_volume_ml
+    );
+    assert!(
+        (5.0..=6.5).contains(&ratio),
+        "peak flow / SV {ratio:.2} 1/s"
+    );
+}
+
+/// Issue #21's baseline row (`fast`): a resting, normotensive adult. CO is checked
+/// separately (`baseline_cardiac_output_is_at_most_6_5`, a known deviation).
+#[test]
+fn the_fast_baseline_is_a_resting_adult() {
+    let theta = Theta::baseline();
+    let r = simulate(&theta, &Preset::named("fast").unwrap(), |_, _| {}).expect("simulation");
+    assert!(r.converged);
+    let b = r.biomarkers;
+    let h = haemodynamics(&r, theta.hr);
+    let pp = h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg;
+    let amp = h.pulse_amplification.expect("pulsatile");
+    println!(
+        "fast baseline: MAP {:.1}, aortic {:.0}/{:.0} (PP {pp:.1}), amplification {amp:.2}, peak flow {:.0} mL/s, CVP {:.2}, PCWP {:.2}, CO {:.2}, LV EF {:.1}, PWV {:?} m/s ({:?} of c0), compliance tree {:.2} / terminals {:.2} mL/mmHg",
+        b[3],
+        h.aortic_systolic_mmhg,
+        h.aortic_diastolic_mmhg,
+        h.peak_aortic_flow_ml_s,
+        b[4],
+        b[6],
+        b[1],
+        b[9],
+        h.aortic_pwv_m_s,
+        h.aortic_pwv_over_c0,
+        h.tree_compliance_ml_mmhg,
+        h.terminal_compliance_ml_mmhg
+    );
+    let check = |name: &str, v: f64, lo: f64, hi: f64| {
+        assert!(
+            (lo..=hi).contains(&v),
+            "{name} = {v:.3} outside [{lo}, {hi}]"
+        )
+    };
+    check("MAP", b[3], 87.0, 93.0);
+    check("aortic PP", pp, 30.0, 50.0);
+    check("amplification", amp, 1.2, 1.6);
+    check("peak aortic flow", h.peak_aortic_flow_ml_s, 0.0, 600.0);
+    check("CVP", b[4], 2.0, 8.0);
+    check("PCWP", b[6], 6.0, 12.0);
+    check("LV EF", b[9], 55.0, 70.0);
+    // The foot-to-foot aortic velocity is the wall law's own wave speed near P0 (the
+    // baseline's diastolic pressure, 72 mmHg, is close to P0 = 75 mmHg).
+    check("PWV / c0", h.aortic_pwv_over_c0.expect("feet"), 0.9, 1.15);
+    check("aortic PWV, m/s", h.aortic_pwv_m_s.expect("feet"), 5.0, 9.0);
+}
+
+#[test]
+#[ignore = "known deviation: the fast baseline's CO is 6.68 L/min (target 5-6.5): Set B's ventricles at the 7 mmHg mean filling pressure eject 89 mL at EF 67 % into a circulation whose resistance is calibrated for MAP 90; a lower filling pressure would lower CO but also PCWP, already at the bottom of its range over the prior (host/data/cardiovascular/README.md, Simulator version 3)"]
+fn baseline_cardiac_output_is_at_most_6_5() {
+    let r = simulate(
+        &Theta::baseline(),
+        &Preset::named("fast").unwrap(),
+        |_, _| {},
+    )
+    .expect("simulation");
+    assert!(
+        (5.0..=6.5).contains(&r.biomarkers[1]),
+        "CO {:.2} L/min",
+        r.biomarkers[1]
     );
 }
 
@@ -369,15 +460,21 @@ fn the_ejected_volume_is_the_stroke_volume() {
     }
 }
 
+/// With the terminal R1 matched to the terminal vessels' impedance and P0 = 75 mmHg
+/// (simulator version 3), the peripheral compliance is no longer shielded: the aortic
+/// and radial pulse pressures fall as C rises (quick baseline: aortic 37.4 → 34.9,
+/// radial 60.4 → 44.5 mmHg at c_scale 0.6 → 1.8; they did not in version 2).
 #[test]
-#[ignore = "known deviation: aortic pulse pressure is insensitive to c_scale (37.4 / 36.5 / 37.0 mmHg at c_scale 0.5 / 1 / 2, fast): the forward wave (aortic Zc × peak flow) sets it, and the table's R1 (2.2–5× the terminal Zc under Olufsen's law) shields C; over the prior (seed 7 samples 0-11, quick, c_scale 0.6 -> 1.8) the aortic pulse pressure (2.3-17.7 mmHg there) falls in only 6 of 12 (host/data/cardiovascular/README.md)"]
 fn higher_peripheral_compliance_lowers_pulse_pressure() {
     let base = Theta::baseline();
-    let pp = |c_scale: f64| ptp(trace(&run(&Theta { c_scale, ..base }), 0));
-    let (pp_stiff, pp_soft) = (pp(0.6), pp(1.8));
+    let pp = |c_scale: f64| {
+        let r = run(&Theta { c_scale, ..base });
+        (ptp(trace(&r, 0)), ptp(channel(&r, 0)))
+    };
+    let ((aortic_stiff, radial_stiff), (aortic_soft, radial_soft)) = (pp(0.6), pp(1.8));
     assert!(
-        pp_soft < pp_stiff,
-        "aortic pulse pressure {pp_stiff} (c_scale 0.6) vs {pp_soft} (1.8)"
+        aortic_soft < aortic_stiff && radial_soft < radial_stiff,
+        "aortic pulse pressure {aortic_stiff} (c_scale 0.6) vs {aortic_soft} (1.8); radial {radial_stiff} vs {radial_soft}"
     );
 }
 

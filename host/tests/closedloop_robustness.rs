@@ -67,10 +67,22 @@ fn the_report_spreads_the_haemodynamics_of_the_converged_runs() {
         seed: 3,
         no_corners: true,
         jobs: Some(2),
+        pairs: 0,
+        json: false,
     })
     .unwrap();
     assert_eq!((r.runs, r.failures), (3, 0), "{:?}", r.failed);
-    assert_eq!(r.haemodynamics.len(), 8, "{:?}", r.haemodynamics.keys());
+    assert_eq!(r.haemodynamics.len(), 20, "{:?}", r.haemodynamics.keys());
+    // Every acceptance row is judged on these runs' values (row 1 passes: no failures).
+    assert_eq!(r.checks.len(), 21);
+    assert!(r.checks[0].pass);
+    assert!(
+        r.checks.iter().all(|c| c.measured.is_finite()),
+        "{:?}",
+        r.checks
+    );
+    let text = robustness::render(&r);
+    assert!(text.contains("acceptance over the prior") && text.contains("aortic_pwv_m_s"));
     for (name, s) in &r.haemodynamics {
         assert_eq!(s.n, 3, "{name}");
         assert!(s.min <= s.p05 && s.p05 <= s.median && s.median <= s.p95 && s.p95 <= s.max);
@@ -112,6 +124,8 @@ fn full(preset: &str) {
         seed: 0,
         no_corners: false,
         jobs: None,
+        pairs: 0,
+        json: false,
     })
     .unwrap();
     println!(

@@ -65,12 +65,28 @@ impl WallLaw {
     };
 }
 
-/// Total peripheral resistance of the tree's terminals in parallel at `r2_scale = 1`,
-/// mmHg·s/mL: the ADAN56 benchmark's (Boileau 2015), a published whole-body value. The
-/// source table's own total (1.417) was tuned for CO 4.5 L/min at MAP 107 mmHg; with this
-/// heart (CO ≈ 6 L/min) it gives a baseline MAP ≈ 150 mmHg, so every R2 is scaled by one
-/// common factor ([`ArterialTree::r2_calibration`]) that brings the total to this value.
-pub const TERMINAL_RESISTANCE_MMHG_S_ML: f64 = 0.892;
+/// Total peripheral resistance of the tree's terminals (R1 + R2) in parallel at
+/// `r2_scale = 1`, mmHg·s/mL. The source table's own total (1.417) was tuned for CO 4.5
+/// L/min at MAP 107 mmHg; every terminal's total is scaled by one common factor
+/// ([`ArterialTree::resistance_factor`]) that brings the parallel total to this value,
+/// calibrated so that the closed-loop baseline (Olufsen's k1–k3, HR 75, both scales 1)
+/// has MAP 90 mmHg (`host/data/cardiovascular/README.md`, "Simulator version 3").
+pub const TERMINAL_RESISTANCE_MMHG_S_ML: f64 = 0.71;
+
+/// The tube law's reference pressure P0 in every vessel, dyn/cm² (10 kPa ≈ 75 mmHg):
+/// the tabulated lumen A0 is the lumen at this pressure, near diastolic (ADAN56's `Pext`,
+/// the pulse-wave database's reference at diastolic pressure). The paper leaves P0
+/// unstated; with P0 = 0 the prior's soft walls sat near the law's ceiling and inflated
+/// the arteries up to 9× A0.
+pub const REFERENCE_PRESSURE_DYN_CM2: f64 = 1.0e5;
+
+/// The wall law at the centre of the paper's prior (k1 3.25e6, k2 −10, k3 3.25e5), at
+/// which the terminals' characteristic impedances are tabulated once for every sample.
+pub const PRIOR_CENTRE_WALL: WallLaw = WallLaw {
+    k1: 3.25e6,
+    k2: -10.0,
+    k3: 3.25e5,
+};
 
 /// Per-sample settings applied when building the 1D network.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -294,38 +310,55 @@ impl ArterialTree {
         self.arteries.iter().filter(|a| a.windkessel.is_some())
     }
 
-    /// Total resistance of the terminals (R1 + f·R2) in parallel, dyn·s/cm⁵.
-    pub fn parallel_terminal_resistance(&self, r2_factor: f64) -> f64 {
+    /// The source's total resistance of the terminals (R1 + R2) in parallel, times
+    /// `factor`, dyn·s/cm⁵.
+    pub fn parallel_terminal_resistance(&self, factor: f64) -> f64 {
         1.0 / self
             .terminals()
             .filter_map(|a| a.windkessel)
-            .map(|(r1, r2, _)| 1.0 / (r1 + r2_factor * r2))
+            .map(|(r1, r2, _)| 1.0 / (factor * (r1 + r2)))
             .sum::<f64>()
     }
 
-    /// The common factor on every R2 that makes the parallel terminal resistance equal
-    /// [`TERMINAL_RESISTANCE_MMHG_S_ML`] (bisection; the total is increasing in it).
-    pub fn r2_calibration(&self) -> f64 {
-        let target = TERMINAL_RESISTANCE_MMHG_S_ML * 1333.22;
-        let (mut lo, mut hi) = (1e-3, 10.0);
-        for _ in 0..200 {
-            let mid = 0.5 * (lo + hi);
-            if self.parallel_terminal_resistance(mid) < target {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        0.5 * (lo + hi)
+    /// The common factor on every terminal's total resistance that makes their parallel
+    /// total [`TERMINAL_RESISTANCE_MMHG_S_ML`].
+    pub fn resistance_factor(&self) -> f64 {
+        TERMINAL_RESISTANCE_MMHG_S_ML * 1333.22 / self.parallel_terminal_resistance(1.0)
     }
 
-    /// The 1D network for one sample: Olufsen's tube law with `settings.wall`, the
-    /// boundary-layer friction, every terminal R2 × [`Self::r2_calibration`] × `r2_scale`
-    /// and C × `c_scale`.
+    /// Characteristic impedance ρc0/A0 of an artery's distal end under `wall`, with c0
+    /// the wave speed at the reference area (c0² = (2/3)(Eh/r0)/ρ), dyn·s/cm⁵.
+    pub fn characteristic_impedance(artery: &Artery, wall: WallLaw, rho: f64) -> f64 {
+        let r0 = artery.radius;
+        let eh_r0 = wall.k1 * (wall.k2 * r0).exp() + wall.k3;
+        let c0 = (2.0 / 3.0 * eh_r0 / rho).sqrt();
+        rho * c0 / (std::f64::consts::PI * r0 * r0)
+    }
+
+    /// Every terminal's Windkessel at `r2_scale = 1`, `c_scale = 1`: (R1, R2, C) with R1
+    /// the terminal vessel's characteristic impedance at the prior's centre
+    /// ([`PRIOR_CENTRE_WALL`], impedance matching: no reflection of a wave arriving at
+    /// that stiffness) and R2 = R_T − R1, R_T being the source's R1 + R2 times
+    /// [`Self::resistance_factor`], so each terminal's total resistance is the
+    /// calibrated source's. Index order of [`Self::terminals`].
+    pub fn terminal_windkessels(&self, rho: f64) -> Vec<(f64, f64, f64)> {
+        let f = self.resistance_factor();
+        self.terminals()
+            .filter_map(|a| {
+                let (r1, r2, c) = a.windkessel?;
+                let zc = Self::characteristic_impedance(a, PRIOR_CENTRE_WALL, rho);
+                Some((zc, f * (r1 + r2) - zc, c))
+            })
+            .collect()
+    }
+
+    /// The 1D network for one sample: Olufsen's tube law with `settings.wall` and
+    /// reference pressure `settings.p0`, the boundary-layer friction, every terminal's
+    /// [`Self::terminal_windkessels`] with R2 × `r2_scale` and C × `c_scale`.
     /// Node ids: artery `i` runs from its parent's end node to node `i + 1`; the
     /// ascending aorta starts at node 1 (the inlet).
     pub fn network(&self, settings: &NetworkSettings) -> NetworkSpec {
-        let r2_factor = self.r2_calibration() * settings.r2_scale;
+        let mut terminals = self.terminal_windkessels(settings.blood.rho).into_iter();
         let vessels = self
             .arteries
             .iter()
@@ -342,13 +375,16 @@ impl ArterialTree {
                 },
                 sn: a.parent.map_or(1, |p| p as i64 + 1),
                 tn: a.index as i64 + 1,
-                windkessel: a.windkessel.map(|(r1, r2, c)| WindkesselSpec {
-                    r1,
-                    r2: Some(r2 * r2_factor),
-                    c: c * settings.c_scale,
-                    p_out: settings.p_venous,
-                    impedance_matching: false,
-                }),
+                windkessel: a
+                    .windkessel
+                    .and_then(|_| terminals.next())
+                    .map(|(r1, r2, c)| WindkesselSpec {
+                        r1,
+                        r2: Some(r2 * settings.r2_scale),
+                        c: c * settings.c_scale,
+                        p_out: settings.p_venous,
+                        impedance_matching: false,
+                    }),
             })
             .collect();
         NetworkSpec {

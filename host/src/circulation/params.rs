@@ -166,13 +166,21 @@ struct RawRcl {
 
 #[derive(Deserialize)]
 struct RawPulmonary {
-    veins: RawR,
+    veins: RawRc,
 }
 
 #[derive(Deserialize)]
 #[allow(non_snake_case)]
-struct RawR {
+struct RawRc {
+    C: f64,
     R: f64,
+}
+
+#[derive(Deserialize)]
+#[allow(non_snake_case)]
+struct RawPulmonaryChoice {
+    R: f64,
+    vein_compliance: String,
 }
 
 #[derive(Deserialize)]
@@ -182,7 +190,7 @@ struct ChoicesFile {
     valves: RawValveChoice,
     capillaries: RawCapillaries,
     lumped_arteries: RawLumped,
-    pulmonary: RawR,
+    pulmonary: RawPulmonaryChoice,
     initial: RawInitial,
 }
 
@@ -198,6 +206,7 @@ struct RawTimingRule {
 #[derive(Deserialize)]
 struct RawValveChoice {
     resistance_set: String,
+    ejection_resistance: f64,
 }
 
 #[derive(Deserialize)]
@@ -279,12 +288,16 @@ pub struct ValveParams {
 pub struct Valves {
     /// Mitral (LA → LV).
     pub mitral: ValveParams,
-    /// Aortic (LV → aortic root).
+    /// Aortic (LV → aortic root); its R includes [`Self::ejection_resistance`].
     pub aortic: ValveParams,
     /// Tricuspid (RA → RV).
     pub tricuspid: ValveParams,
     /// Pulmonary (RV → PA).
     pub pulmonary: ValveParams,
+    /// The LV's ejection (outflow-tract and internal source) resistance in series with
+    /// the aortic valve, dyn·s/cm⁵ (`circulation_0d.toml` `[valves]`), already added to
+    /// `aortic.r`.
+    pub ejection_resistance: f64,
 }
 
 /// One segment of a venous chain: a node (compliance) followed by its outflow R, L.
@@ -459,6 +472,13 @@ fn valves(l: &LiangSet, s: &SmithSet, choice: &RawValveChoice) -> CircResult<Val
         aortic: valve(&l.valves.aortic, "liang_4chamber.valves.aortic")?,
         tricuspid: valve(&l.valves.tricuspid, "liang_4chamber.valves.tricuspid")?,
         pulmonary: valve(&l.valves.pulmonary, "liang_4chamber.valves.pulmonary")?,
+        ejection_resistance: check(
+            CHOICES_FILE,
+            "valves.ejection_resistance",
+            choice.ejection_resistance,
+            false,
+            MMHG,
+        )?,
     };
     match choice.resistance_set.as_str() {
         "liang_4chamber" => {}
@@ -482,6 +502,7 @@ fn valves(l: &LiangSet, s: &SmithSet, choice: &RawValveChoice) -> CircResult<Val
             });
         }
     }
+    v.aortic.r += v.ejection_resistance;
     Ok(v)
 }
 
@@ -632,7 +653,28 @@ impl CirculationParams {
         let circ = "smith_septum_pericardium.circulation";
         let pulmonary = PulmonaryParams {
             e_pa: check(hf, &format!("{circ}.E_pa"), s.circulation.E_pa, true, MMHG)?,
-            e_pu: check(hf, &format!("{circ}.E_pu"), s.circulation.E_pu, true, MMHG)?,
+            e_pu: match c.pulmonary.vein_compliance.as_str() {
+                // ADAN-86's pulmonary veins (pvn, ≈ 20 mL/mmHg): circulation_0d.toml
+                // [pulmonary] says why Set B's 137 mL/mmHg is not used.
+                "adan86_pvn" => {
+                    1.0 / check(
+                        PERIPHERAL_FILE,
+                        "pulmonary.veins.C",
+                        p.pulmonary.veins.C,
+                        true,
+                        1.0 / MMHG,
+                    )?
+                }
+                "smith_e_pu" => check(hf, &format!("{circ}.E_pu"), s.circulation.E_pu, true, MMHG)?,
+                other => {
+                    return Err(CirculationError::Toml {
+                        file: CHOICES_FILE.into(),
+                        message: format!(
+                            "pulmonary.vein_compliance = '{other}' is not 'adan86_pvn' or 'smith_e_pu'"
+                        ),
+                    });
+                }
+            },
             // Set B's R_pul (PVR 2.6 WU) is replaced by a normal adult PVR
             // (circulation_0d.toml [pulmonary]); it stays in the heart file as the source.
             r_pul: check(CHOICES_FILE, "pulmonary.R", c.pulmonary.R, true, MMHG)?,
@@ -735,15 +777,36 @@ mod tests {
         // Capillary + venule halves add back to the source's venule resistance (0.14).
         let s = &p.superior.stages;
         assert!(((s[0].r + s[1].r) / MMHG - 0.14).abs() < 1e-12);
+        // The pulmonary veins are ADAN-86's (20.5 mL/mmHg), Set B's 137 on request.
+        assert!((MMHG / p.pulmonary.e_pu - 20.5).abs() < 1e-9);
+        let smith = CHOICES_TOML.replace(
+            "vein_compliance = \"adan86_pvn\"",
+            "vein_compliance = \"smith_e_pu\"",
+        );
+        let q = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &smith).unwrap();
+        assert!((q.pulmonary.e_pu / MMHG - 0.0073).abs() < 1e-12);
+        let bad = CHOICES_TOML.replace(
+            "vein_compliance = \"adan86_pvn\"",
+            "vein_compliance = \"x\"",
+        );
+        let e = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &bad).unwrap_err();
+        assert!(e.to_string().contains("vein_compliance"), "{e}");
     }
 
     #[test]
     fn valve_resistances_are_set_b_with_set_a_bernoulli_and_inertance() {
         let v = CirculationParams::baseline().valves;
         let r = |x: &ValveParams| x.r / MMHG;
-        let got = [r(&v.mitral), r(&v.aortic), r(&v.tricuspid), r(&v.pulmonary)];
+        // The aortic valve's R carries the LV ejection resistance in series (0.09).
+        assert!((v.ejection_resistance / MMHG - 0.09).abs() < 1e-15);
+        let got = [
+            r(&v.mitral),
+            r(&v.aortic) - v.ejection_resistance / MMHG,
+            r(&v.tricuspid),
+            r(&v.pulmonary),
+        ];
         for (g, want) in got.iter().zip([0.0158, 0.0180, 0.0237, 0.0055]) {
-            assert!((g - want).abs() < 1e-15, "{got:?}");
+            assert!((g - want).abs() < 1e-12, "{got:?}");
         }
         assert!((v.mitral.b / MMHG - 1.0e-5).abs() < 1e-18);
         assert!((v.aortic.l / MMHG - 5.0e-4).abs() < 1e-15);
@@ -752,7 +815,7 @@ mod tests {
             "resistance_set = \"liang_4chamber\"",
         );
         let p = CirculationParams::from_toml_strs(HEART_TOML, PERIPHERAL_TOML, &liang).unwrap();
-        assert!((p.valves.aortic.r / MMHG - 0.0015).abs() < 1e-15);
+        assert!((p.valves.aortic.r / MMHG - 0.0015 - 0.09).abs() < 1e-12);
         let bad = CHOICES_TOML.replace(
             "resistance_set = \"smith_septum_pericardium\"",
             "resistance_set = \"smith\"",

@@ -6,13 +6,16 @@
 //! - [`model`]: the coupled model, one step, the observables (APW, PPG, BCG).
 //! - [`run`]: periodic steady state, recording, biomarkers.
 //! - [`haemodynamics`]: pressures, amplification and systolic time intervals of a run.
-//! - [`robustness`]: every prior corner and seeded samples, failure rate by kind.
+//! - [`physiology`]: the resting-adult acceptance ranges the prior's circulation is judged by.
+//! - [`robustness`]: every prior corner and seeded samples, failure rate by kind, the
+//!   haemodynamic spread and its acceptance table.
 //! - [`simulator`]: the dataset [`Simulator`](crate::dataset::simulator::Simulator).
 
 pub mod bench;
 pub mod cli;
 pub mod haemodynamics;
 pub mod model;
+pub mod physiology;
 pub mod preset;
 pub mod robustness;
 pub mod run;

@@ -8,7 +8,7 @@
 //! coupling), then the new capillary pressures become the Windkessels' `p_out`.
 
 use super::preset::Preset;
-use crate::anatomy::tree::{NetworkSettings, WallLaw};
+use crate::anatomy::tree::{NetworkSettings, REFERENCE_PRESSURE_DYN_CM2, WallLaw};
 use crate::anatomy::{ArterialTree, BodyRegion, Geometry};
 use crate::circulation::loop0d::{Circulation0d, Pressures, StateIndex};
 use crate::circulation::params::CirculationParams;
@@ -24,6 +24,9 @@ pub const BODY_MASS_G: f64 = 70_000.0;
 pub const APW_VESSEL: &str = "R. radius";
 /// Terminal whose Windkessel volume is the PPG.
 pub const PPG_TERMINAL: &str = "R. ulnar II";
+/// The last aortic segment: its distal end is the aortic bifurcation, the far site of
+/// the aortic foot-to-foot pulse wave velocity.
+pub const AORTIC_BIFURCATION_VESSEL: &str = "Abdominal aorta V";
 
 /// The 7 sampled parameters (DESIGN.md prior order).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,6 +110,20 @@ pub struct Observation {
     pub p_pa: f64,
     /// Pulmonary venous pressure, mmHg.
     pub p_pu: f64,
+    /// Pressure at the aortic bifurcation (distal end of [`AORTIC_BIFURCATION_VESSEL`]),
+    /// mmHg.
+    pub p_bif: f64,
+}
+
+/// The aortic path from the root to the bifurcation: its length and the time a wave
+/// travelling at the wall law's c0 (the speed at the reference area, P = P0) takes along
+/// it, the reference an aortic pulse wave velocity is compared with.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AorticPath {
+    /// Centre-line length, cm.
+    pub length_cm: f64,
+    /// ∫ dx / c0 along the path, s.
+    pub c0_transit_s: f64,
 }
 
 /// The coupled model, ready to step.
@@ -117,6 +134,8 @@ pub struct ClosedLoop {
     lower: Vec<usize>,
     apw_vessel: usize,
     ppg_wk: usize,
+    bif_vessel: usize,
+    aortic_path: AorticPath,
     // Per vessel: (midpoint x, lever G_j − G_up(j)).
     levers: Vec<(f64, [f64; 3])>,
     heart_levers: HeartLevers,
@@ -165,7 +184,7 @@ impl ClosedLoop {
             delta: boundary_layer_cm(theta.hr),
             r2_scale: theta.r2_scale,
             c_scale: theta.c_scale,
-            p0: 0.0,
+            p0: REFERENCE_PRESSURE_DYN_CM2,
             p_venous: 0.5 * (p_sup + p_inf),
         };
         let spec = tree.network(&settings);
@@ -192,6 +211,10 @@ impl ClosedLoop {
             .iter()
             .position(|w| w.vessel == ppg_vessel)
             .context("PPG terminal has no Windkessel")?;
+        let bif_vessel = net
+            .vessel_index(AORTIC_BIFURCATION_VESSEL)
+            .context("aortic bifurcation vessel missing")?;
+        let aortic_path = aortic_path(&tree, &net, AORTIC_BIFURCATION_VESSEL)?;
         let lv = geometry.compartment("lv").context("lv")?;
         let levers = tree
             .arteries()
@@ -220,6 +243,8 @@ impl ClosedLoop {
             lower,
             apw_vessel,
             ppg_wk,
+            bif_vessel,
+            aortic_path,
             levers,
             heart_levers,
             bcg_scale: -blood.rho / BODY_MASS_G,
@@ -386,6 +411,11 @@ impl ClosedLoop {
         self.add_venous_volume(dv)
     }
 
+    /// The aortic path of the pulse wave velocity.
+    pub fn aortic_path(&self) -> AorticPath {
+        self.aortic_path
+    }
+
     /// RR interval, s.
     pub fn rr(&self) -> f64 {
         self.rr
@@ -488,6 +518,8 @@ impl ClosedLoop {
             let v = &self.net.vessels[self.apw_vessel];
             v.sample_at(self.levers[self.apw_vessel].0)
         };
+        let bif = &self.net.vessels[self.bif_vessel];
+        let p_bif = bif.pressure(bif.nodes() - 1, bif.area()[bif.nodes() - 1]);
         Ok(Observation {
             t: self.net.time,
             apw: p_apw / MMHG,
@@ -506,6 +538,7 @@ impl ClosedLoop {
             p_ra: p.p_ra / MMHG,
             p_pa: p.p_pa / MMHG,
             p_pu: p.p_pu / MMHG,
+            p_bif: p_bif / MMHG,
         })
     }
 
@@ -529,6 +562,24 @@ impl ClosedLoop {
         Ok(f)
     }
 
+    /// Where the arterial compliance sits at a uniform pressure `p_mmhg`, mL/mmHg: the
+    /// 1D tree's own (Σ dx·dA/dP over the grid, the tube law's local compliance) and the
+    /// terminal Windkessels' (Σ C). `None` when `p_mmhg` is outside some node's law.
+    pub fn compliance_split(&self, p_mmhg: f64) -> Option<(f64, f64)> {
+        let p = p_mmhg * MMHG;
+        let mut tree = 0.0;
+        for v in &self.net.vessels {
+            let n = v.nodes();
+            for i in 0..n {
+                let a = v.area_at_pressure(i, p)?;
+                let end = if i == 0 || i == n - 1 { 0.5 } else { 1.0 };
+                tree += end * v.dx / v.dp_da(i, a);
+            }
+        }
+        let terminal: f64 = self.net.windkessels.iter().map(|w| w.c).sum();
+        Some((tree * MMHG, terminal * MMHG))
+    }
+
     /// Total blood volume, mL: 0D compartments, 1D vessels, Windkessel compliances.
     pub fn total_volume(&self) -> Result<f64> {
         let zero_d = self.heart()?.total_volume();
@@ -546,6 +597,36 @@ impl ClosedLoop {
         let wk: f64 = self.net.windkessels.iter().map(|w| w.c * w.pc).sum();
         Ok(zero_d + one_d + wk)
     }
+}
+
+/// The path from the aortic root to the distal end of the vessel `last` (walking its
+/// parents), with its c0 transit time on `net`'s grid (trapezoid over the nodes).
+fn aortic_path(tree: &ArterialTree, net: &Network, last: &str) -> Result<AorticPath> {
+    let mut at = tree.by_name(last).context("aortic path end missing")?;
+    let (mut length_cm, mut c0_transit_s) = (0.0, 0.0);
+    loop {
+        let k = net
+            .vessel_index(&at.name)
+            .with_context(|| format!("vessel '{}' missing from the network", at.name))?;
+        let v = &net.vessels[k];
+        let n = v.nodes();
+        let slowness: f64 = (0..n)
+            .map(|i| {
+                let end = if i == 0 || i == n - 1 { 0.5 } else { 1.0 };
+                end / v.wave_speed(i, v.a0(i))
+            })
+            .sum();
+        length_cm += at.length;
+        c0_transit_s += slowness * v.dx;
+        match at.parent {
+            Some(p) => at = &tree.arteries()[p - 1],
+            None => break,
+        }
+    }
+    Ok(AorticPath {
+        length_cm,
+        c0_transit_s,
+    })
 }
 
 /// Step of the lumped pre-run, s (RK4; the 0D loop alone is smooth at this step: 1e-3

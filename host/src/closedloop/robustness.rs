@@ -3,10 +3,14 @@
 //! NaN or a panic. `cardiotwin bench robustness` runs it and reports the failure rate by
 //! kind, the cycles to convergence and the seconds per simulation, and the spread of
 //! the converged runs' haemodynamic indices (how physiological the prior's
-//! circulations are).
+//! circulations are), judged against the acceptance ranges of
+//! [`physiology`](super::physiology). `--pairs N` adds the paired sensitivities (N
+//! prior samples at c_scale 0.5 and 2; the baseline with LV Ees 0.5 and with HR 150)
+//! and the baseline's own checks.
 
 use super::haemodynamics::{Haemodynamics, haemodynamics};
 use super::model::Theta;
+use super::physiology::{Check, Target, check_prior};
 use super::preset::Preset;
 use super::run::simulate;
 use crate::dataset::prior::Prior;
@@ -37,6 +41,14 @@ pub struct RobustnessArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Paired sensitivities over this many prior samples (0 = none): each at c_scale 0.5
+    /// and 2 (pulse pressures must fall, the PPG amplitude rise), plus the baseline, the
+    /// baseline with LV Ees 0.5 (PCWP up, EF down) and with HR 150 (CO ratio).
+    #[arg(long, default_value_t = 0)]
+    pub pairs: u64,
+    /// Print the whole report as JSON instead of the tables.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The 128 corners of the prior box (bit d of the corner index picks dimension d's upper
@@ -73,6 +85,10 @@ pub struct Outcome {
     pub wall_s: f64,
     /// The run's haemodynamic indices (converged runs only).
     pub haemodynamics: Option<Haemodynamics>,
+    /// The 13 biomarkers (converged runs only).
+    pub biomarkers: Option<[f64; 13]>,
+    /// PPG peak-to-peak over the record, mL (converged runs only).
+    pub ppg_amplitude_ml: Option<f64>,
 }
 
 /// The spread of one haemodynamic index over the converged runs.
@@ -109,8 +125,49 @@ impl Spread {
     }
 }
 
-/// Reads one index off a run's haemodynamics.
-type IndexOf = fn(&Haemodynamics) -> Option<f64>;
+/// Reads one index off a run's haemodynamics and biomarkers.
+type IndexOf = fn(&Haemodynamics, &[f64; 13]) -> Option<f64>;
+
+/// The haemodynamic indices of the spread (name → how to read it), biomarkers in
+/// `BIOMARKERS` order.
+const INDICES: [(&str, IndexOf); 20] = [
+    ("aortic_pulse_pressure_mmhg", |h, _| {
+        Some(h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg)
+    }),
+    ("radial_pulse_pressure_mmhg", |h, _| {
+        Some(h.radial_systolic_mmhg - h.radial_diastolic_mmhg)
+    }),
+    ("pulse_amplification", |h, _| h.pulse_amplification),
+    ("map_mmhg", |_, b| Some(b[3])),
+    ("co_l_min", |_, b| Some(b[1])),
+    ("cvp_mmhg", |_, b| Some(b[4])),
+    ("pcwp_mmhg", |_, b| Some(b[6])),
+    ("mpap_mmhg", |_, b| Some(b[5])),
+    ("svr_dyn_s_cm5", |_, b| Some(b[7])),
+    ("lv_ef_percent", |_, b| Some(b[9])),
+    ("peak_aortic_flow_ml_s", |h, _| {
+        Some(h.peak_aortic_flow_ml_s)
+    }),
+    ("peak_flow_per_stroke_volume_1_s", |h, _| {
+        h.peak_flow_per_stroke_volume
+    }),
+    ("aortic_pwv_m_s", |h, _| h.aortic_pwv_m_s),
+    ("aortic_pwv_over_c0", |h, _| h.aortic_pwv_over_c0),
+    ("tree_compliance_ml_mmhg", |h, _| {
+        Some(h.tree_compliance_ml_mmhg)
+    }),
+    ("terminal_compliance_ml_mmhg", |h, _| {
+        Some(h.terminal_compliance_ml_mmhg)
+    }),
+    ("peak_ejection_gradient_mmhg", |h, _| {
+        h.peak_ejection_gradient_mmhg
+    }),
+    ("pre_ejection_ms", |h, _| h.pre_ejection_ms),
+    ("ejection_time_ms", |h, _| h.ejection_time_ms),
+    ("ejection_time_over_weissler", |h, _| {
+        h.ejection_time_ms.map(|t| t / h.weissler_ejection_time_ms)
+    }),
+];
 
 /// The summary of `bench robustness`.
 #[derive(Debug, Clone, Serialize)]
@@ -136,6 +193,10 @@ pub struct RobustnessReport {
     /// Spread of the haemodynamic indices over the converged runs (index name →
     /// spread): how physiological the prior's circulations are, beside the biomarkers.
     pub haemodynamics: BTreeMap<&'static str, Spread>,
+    /// The acceptance rows over the prior, judged ([`physiology`](super::physiology)).
+    pub checks: Vec<Check>,
+    /// The paired sensitivities and the baseline's checks (`--pairs`).
+    pub sensitivities: Option<Sensitivities>,
     /// Every run that failed.
     pub failed: Vec<Outcome>,
     /// Every run (failed or not), in input order.
@@ -181,7 +242,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
         theta.c_scale,
     ];
     let r = std::panic::catch_unwind(|| simulate(&theta, preset, |_, _| {}));
-    let mut haemo = None;
+    let (mut haemo, mut biomarkers, mut ppg_amplitude_ml) = (None, None, None);
     let (kind, message, cycles) = match r {
         Err(p) => {
             let m = p
@@ -209,6 +270,15 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
                 )
             } else {
                 haemo = Some(haemodynamics(&run, theta.hr));
+                biomarkers = Some(run.biomarkers);
+                let n = crate::dataset::simulator::SIGNAL_SAMPLES;
+                let ppg = &run.signals[n..2 * n];
+                let (lo, hi) = ppg
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+                        (l.min(v), h.max(v))
+                    });
+                ppg_amplitude_ml = Some(f64::from(hi - lo));
                 ("ok".to_string(), String::new(), run.cycles)
             }
         }
@@ -221,7 +291,24 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
         cycles,
         wall_s: t0.elapsed().as_secs_f64(),
         haemodynamics: haemo,
+        biomarkers,
+        ppg_amplitude_ml,
     }
+}
+
+fn run_all(pool: &rayon::ThreadPool, cases: Vec<(String, Theta)>, preset: &Preset) -> Vec<Outcome> {
+    pool.install(|| {
+        cases
+            .into_par_iter()
+            .map(|(label, th)| {
+                let o = run_one(label, th, preset);
+                if o.kind != "ok" {
+                    eprintln!("{}: {} ({})", o.label, o.kind, o.message);
+                }
+                o
+            })
+            .collect()
+    })
 }
 
 /// Runs the corners (unless excluded) and the seeded samples and summarises.
@@ -243,19 +330,12 @@ pub fn run(args: &RobustnessArgs) -> Result<RobustnessReport> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()?;
-    let outcomes: Vec<Outcome> = pool.install(|| {
-        cases
-            .into_par_iter()
-            .map(|(label, th)| {
-                let o = run_one(label, th, &preset);
-                if o.kind != "ok" {
-                    eprintln!("{}: {} ({})", o.label, o.kind, o.message);
-                }
-                o
-            })
-            .collect()
-    });
-    Ok(summarise(&preset, outcomes))
+    let outcomes = run_all(&pool, cases, &preset);
+    let mut report = summarise(&preset, outcomes);
+    if args.pairs > 0 {
+        report.sensitivities = Some(sensitivities(&pool, &preset, args.seed, args.pairs)?);
+    }
+    Ok(report)
 }
 
 /// The report over a set of outcomes.
@@ -266,29 +346,19 @@ pub fn summarise(preset: &Preset, outcomes: Vec<Outcome>) -> RobustnessReport {
     }
     let ok: Vec<&Outcome> = outcomes.iter().filter(|o| o.kind == "ok").collect();
     let failures = outcomes.len() - ok.len();
-    let hs: Vec<&Haemodynamics> = ok.iter().filter_map(|o| o.haemodynamics.as_ref()).collect();
-    let index: [(&'static str, IndexOf); 8] = [
-        ("aortic_pulse_pressure_mmhg", |h| {
-            Some(h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg)
-        }),
-        ("radial_pulse_pressure_mmhg", |h| {
-            Some(h.radial_systolic_mmhg - h.radial_diastolic_mmhg)
-        }),
-        ("pulse_amplification", |h| h.pulse_amplification),
-        ("peak_aortic_flow_ml_s", |h| Some(h.peak_aortic_flow_ml_s)),
-        ("peak_ejection_gradient_mmhg", |h| {
-            h.peak_ejection_gradient_mmhg
-        }),
-        ("pre_ejection_ms", |h| h.pre_ejection_ms),
-        ("ejection_time_ms", |h| h.ejection_time_ms),
-        ("ejection_time_over_weissler", |h| {
-            h.ejection_time_ms.map(|t| t / h.weissler_ejection_time_ms)
-        }),
-    ];
-    let haemodynamics = index
+    let hs: Vec<(&Haemodynamics, &[f64; 13])> = ok
         .iter()
-        .filter_map(|(name, f)| Spread::of(hs.iter().filter_map(|h| f(h))).map(|s| (*name, s)))
+        .filter_map(|o| o.haemodynamics.as_ref().zip(o.biomarkers.as_ref()))
         .collect();
+    let values: BTreeMap<&'static str, Vec<f64>> = INDICES
+        .iter()
+        .map(|(name, f)| (*name, hs.iter().filter_map(|(h, b)| f(h, b)).collect()))
+        .collect();
+    let haemodynamics = values
+        .iter()
+        .filter_map(|(name, v)| Spread::of(v.iter().copied()).map(|s| (*name, s)))
+        .collect();
+    let checks = check_prior(&values, failures);
     RobustnessReport {
         preset: preset.name.into(),
         runs: outcomes.len(),
@@ -300,6 +370,8 @@ pub fn summarise(preset: &Preset, outcomes: Vec<Outcome>) -> RobustnessReport {
         seconds_mean: outcomes.iter().map(|o| o.wall_s).sum::<f64>() / outcomes.len().max(1) as f64,
         seconds_max: outcomes.iter().map(|o| o.wall_s).fold(0.0, f64::max),
         haemodynamics,
+        checks,
+        sensitivities: None,
         failed: outcomes
             .iter()
             .filter(|o| o.kind != "ok")
@@ -307,6 +379,220 @@ pub fn summarise(preset: &Preset, outcomes: Vec<Outcome>) -> RobustnessReport {
             .collect(),
         outcomes,
     }
+}
+
+/// The paired sensitivities (acceptance row 10) and the baseline's checks (row 11).
+#[derive(Debug, Clone, Serialize)]
+pub struct Sensitivities {
+    /// Prior samples moved from c_scale 0.5 to 2.
+    pub pairs: u64,
+    /// Judged rows 10 and 11.
+    pub checks: Vec<Check>,
+    /// The pairs' runs (c_scale 0.5 then 2 for each sample), then the baseline, the
+    /// baseline at LV Ees 0.5 and at HR 150.
+    pub outcomes: Vec<Outcome>,
+}
+
+/// Runs the paired sensitivities: samples `0 .. pairs` of `seed` at c_scale 0.5 and 2,
+/// the baseline, and the baseline with LV Ees 0.5 and with HR 150. A failed run fails
+/// every row it enters.
+pub fn sensitivities(
+    pool: &rayon::ThreadPool,
+    preset: &Preset,
+    seed: u64,
+    pairs: u64,
+) -> Result<Sensitivities> {
+    let prior = Prior::paper();
+    let mut cases = Vec::new();
+    for i in 0..pairs {
+        let theta = Theta::from_slice(&prior.sample(seed, i))?;
+        for c_scale in [0.5, 2.0] {
+            cases.push((
+                format!("seed {seed}:{i} c_scale {c_scale}"),
+                Theta { c_scale, ..theta },
+            ));
+        }
+    }
+    let base = Theta::baseline();
+    cases.push(("baseline".into(), base));
+    cases.push((
+        "baseline lv_ees 0.5".into(),
+        Theta {
+            lv_ees: 0.5,
+            ..base
+        },
+    ));
+    cases.push(("baseline hr 150".into(), Theta { hr: 150.0, ..base }));
+    let outcomes = run_all(pool, cases, preset);
+    let k = 2 * pairs as usize;
+    let pairs_of = |f: &dyn Fn(&Outcome) -> Option<f64>| -> Vec<f64> {
+        (0..pairs as usize)
+            .map(|i| match (f(&outcomes[2 * i]), f(&outcomes[2 * i + 1])) {
+                (Some(a), Some(b)) => b - a,
+                _ => f64::NAN,
+            })
+            .collect()
+    };
+    let pp = |aortic: bool| {
+        move |o: &Outcome| {
+            o.haemodynamics.as_ref().map(|h| {
+                if aortic {
+                    h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg
+                } else {
+                    h.radial_systolic_mmhg - h.radial_diastolic_mmhg
+                }
+            })
+        }
+    };
+    // Fractions over all pairs: a failed run counts as not moving the right way.
+    let fraction = |d: Vec<f64>, rises: bool| {
+        d.iter()
+            .filter(|x| if rises { **x > 0.0 } else { **x < 0.0 })
+            .count() as f64
+            / d.len().max(1) as f64
+    };
+    let share = |row, q: &str, f: f64, at_least: f64| {
+        let mut c = Check::of(
+            row,
+            q,
+            Target::FractionIn {
+                lo: at_least,
+                hi: 1.0,
+                at_least: 1.0,
+            },
+            &[f],
+        );
+        c.measured = f;
+        c.target_text = format!(">= {:.0} % of pairs", 100.0 * at_least);
+        c
+    };
+    let bio = |o: &Outcome, i: usize| o.biomarkers.map_or(f64::NAN, |b| b[i]);
+    let (b, ees, fast_hr) = (&outcomes[k], &outcomes[k + 1], &outcomes[k + 2]);
+    let in_range = |row, q: &str, v: f64, lo: f64, hi: f64| {
+        Check::of(row, q, Target::MedianIn { lo, hi }, &[v])
+    };
+    let h = b.haemodynamics.as_ref();
+    let mut checks = vec![
+        share(
+            10,
+            "radial PP falls, c_scale 0.5 -> 2",
+            fraction(pairs_of(&pp(false)), false),
+            0.9,
+        ),
+        share(
+            10,
+            "aortic PP falls, c_scale 0.5 -> 2",
+            fraction(pairs_of(&pp(true)), false),
+            0.9,
+        ),
+        share(
+            10,
+            "PPG amplitude rises, c_scale 0.5 -> 2",
+            fraction(pairs_of(&|o: &Outcome| o.ppg_amplitude_ml), true),
+            1.0,
+        ),
+        in_range(
+            10,
+            "PCWP rise at LV Ees 0.5, mmHg",
+            bio(ees, 6) - bio(b, 6),
+            5.0,
+            f64::INFINITY,
+        ),
+        in_range(
+            10,
+            "LV EF at LV Ees 0.5, %",
+            bio(ees, 9),
+            f64::NEG_INFINITY,
+            35.0,
+        ),
+        in_range(
+            10,
+            "CO ratio HR 150 / 75",
+            bio(fast_hr, 1) / bio(b, 1),
+            0.0,
+            1.35,
+        ),
+        in_range(11, "baseline MAP, mmHg", bio(b, 3), 87.0, 93.0),
+        in_range(
+            11,
+            "baseline aortic PP, mmHg",
+            h.map_or(f64::NAN, |h| {
+                h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg
+            }),
+            30.0,
+            50.0,
+        ),
+        in_range(
+            11,
+            "baseline amplification",
+            h.and_then(|h| h.pulse_amplification).unwrap_or(f64::NAN),
+            1.2,
+            1.6,
+        ),
+        in_range(
+            11,
+            "baseline peak aortic flow, mL/s",
+            h.map_or(f64::NAN, |h| h.peak_aortic_flow_ml_s),
+            0.0,
+            600.0,
+        ),
+        in_range(11, "baseline CVP, mmHg", bio(b, 4), 2.0, 8.0),
+        in_range(11, "baseline PCWP, mmHg", bio(b, 6), 6.0, 12.0),
+        in_range(11, "baseline CO, L/min", bio(b, 1), 5.0, 6.5),
+        in_range(11, "baseline LV EF, %", bio(b, 9), 55.0, 70.0),
+    ];
+    for c in &mut checks[3..] {
+        if let Target::MedianIn { lo, hi } = c.target {
+            c.target_text = match (lo.is_finite(), hi.is_finite()) {
+                (true, true) => format!("{lo}-{hi}"),
+                (true, false) => format!(">= {lo}"),
+                _ => format!("< {hi}"),
+            };
+        }
+    }
+    Ok(Sensitivities {
+        pairs,
+        checks,
+        outcomes,
+    })
+}
+
+/// The report as text: the run counts, the spread and the pass/fail tables.
+pub fn render(r: &RobustnessReport) -> String {
+    let mut s = format!(
+        "bench robustness, preset {}: {} runs, {} failed ({:.1} %); cycles mean {:.1}, max {}; {:.2} s per simulation on average, {:.2} s at most\n",
+        r.preset,
+        r.runs,
+        r.failures,
+        100.0 * r.failure_rate,
+        r.cycles_mean,
+        r.cycles_max,
+        r.seconds_mean,
+        r.seconds_max
+    );
+    for (kind, n) in &r.by_kind {
+        s.push_str(&format!("  failed {kind}: {n}\n"));
+    }
+    s.push_str(&format!(
+        "\n{:<34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>5}\n",
+        "index", "min", "5 %", "median", "95 %", "max", "n"
+    ));
+    for (name, sp) in &r.haemodynamics {
+        s.push_str(&format!(
+            "{name:<34} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>5}\n",
+            sp.min, sp.p05, sp.median, sp.p95, sp.max, sp.n
+        ));
+    }
+    s.push_str("\nacceptance over the prior\n");
+    s.push_str(&super::physiology::table(&r.checks));
+    if let Some(sens) = &r.sensitivities {
+        s.push_str(&format!(
+            "\npaired sensitivities ({} prior samples) and the baseline\n",
+            sens.pairs
+        ));
+        s.push_str(&super::physiology::table(&sens.checks));
+    }
+    s
 }
 
 #[cfg(test)]

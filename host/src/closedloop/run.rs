@@ -1,7 +1,7 @@
 //! One closed-loop simulation: periodic steady state, then 10.24 s recorded at 250 Hz
 //! (signals and traces), and the 13 biomarkers over the complete recorded cycles.
 
-use super::model::{ClosedLoop, Observation, Theta};
+use super::model::{AorticPath, ClosedLoop, Observation, Theta};
 use super::preset::Preset;
 use crate::circulation::extrapolate::{SlowMode, SlowModeExtrapolator};
 use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
@@ -9,12 +9,13 @@ use anyhow::Result;
 use serde::Serialize;
 
 /// The traces recorded beside the signals (name, unit).
-pub const TRACES: [(&str, &str); 5] = [
+pub const TRACES: [(&str, &str); 6] = [
     ("p_root", "mmHg"),
     ("q_av", "mL/s"),
     ("v_lv", "mL"),
     ("v_rv", "mL"),
     ("p_lv", "mmHg"),
+    ("p_bif", "mmHg"),
 ];
 
 /// Phase points per cycle compared by the periodicity test.
@@ -30,8 +31,15 @@ pub struct ClosedLoopRun {
     /// apw, ppg, bcg_hf, bcg_lat, bcg_dv at 250 Hz (channel-major, 5 × 2560).
     pub signals: Vec<f32>,
     /// Aortic-root pressure (mmHg), aortic-valve flow (mL/s), LV and RV volume (mL),
-    /// LV pressure (mmHg), at 250 Hz (`TRACES` order, 5 × 2560).
+    /// LV pressure and aortic-bifurcation pressure (mmHg), at 250 Hz (`TRACES` order,
+    /// 6 × 2560).
     pub traces: Vec<f32>,
+    /// The aortic path of the pulse wave velocity (root → bifurcation).
+    pub aortic_path: AorticPath,
+    /// The arterial compliance at the mean arterial pressure, mL/mmHg: the 1D tree's
+    /// own and the terminal Windkessels' ([`ClosedLoop::compliance_split`]; NaN when
+    /// the MAP is outside a tube law).
+    pub compliance_ml_mmhg: (f64, f64),
     /// The 13 biomarkers (DESIGN.md order and units).
     pub biomarkers: [f64; 13],
     /// Cycles run before recording (with a coarse start, its cycles included).
@@ -378,6 +386,7 @@ pub fn simulate(
             lerp(before.v_lv, after.v_lv),
             lerp(before.v_rv, after.v_rv),
             lerp(before.p_lv, after.p_lv),
+            lerp(before.p_bif, after.p_bif),
         ];
         for (c, v) in t.into_iter().enumerate() {
             traces[c * n + k] = v;
@@ -423,9 +432,14 @@ pub fn simulate(
         }
     }
     let biomarkers = acc.biomarkers(theta)?;
+    let compliance_ml_mmhg = m
+        .compliance_split(biomarkers[3])
+        .unwrap_or((f64::NAN, f64::NAN));
     Ok(ClosedLoopRun {
+        compliance_ml_mmhg,
         signals,
         traces,
+        aortic_path: m.aortic_path(),
         biomarkers,
         cycles,
         coarse_cycles,

@@ -1,8 +1,10 @@
 //! The closed loop as a dataset simulator.
 
-use super::model::Theta;
+use super::model::{MMHG, Theta};
 use super::preset::Preset;
 use super::run::simulate;
+use crate::anatomy::tree::{REFERENCE_PRESSURE_DYN_CM2, TERMINAL_RESISTANCE_MMHG_S_ML};
+use crate::circulation::params::CirculationParams;
 use crate::dataset::simulator::{Failure, Simulation, Simulator};
 
 /// Closed-loop 0D-1D simulation with a preset.
@@ -13,16 +15,26 @@ pub struct ClosedLoopSimulator {
 }
 
 impl Simulator for ClosedLoopSimulator {
-    /// `closed-loop-0d1d N (preset, dx D cm)`. N counts changes of the model's
-    /// outputs, so a dataset is never resumed or merged across them: 2 is the
-    /// Weissler-timed contraction with Set B's valve resistances
-    /// (`host/data/cardiovascular/README.md`), 1 the heart before it. The preset's grid
-    /// spacing is named too, because changing it changes the outputs (`fast` went from
-    /// 0.7 to 0.6 cm within version 2; datasets made before carry no spacing).
+    /// `closed-loop-0d1d N (preset, dx D cm; the model's settings)`. N counts changes
+    /// of the model's outputs, so a dataset is never resumed or merged across them: 3
+    /// is the physiological circulation (tube-law reference pressure P0, terminal R1 =
+    /// Zc, the total terminal resistance calibrated for a baseline MAP of 90 mmHg,
+    /// ADAN-86's pulmonary-vein compliance, the LV ejection resistance;
+    /// `host/data/cardiovascular/README.md`, "Simulator version 3"), 2 the
+    /// Weissler-timed contraction with Set B's valve resistances, 1 the heart before it.
+    /// The preset's grid spacing is named too, because changing it changes the outputs.
+    /// The settings that version 3 introduced are spelled out, so the manifest records
+    /// them.
     fn version(&self) -> String {
+        let heart = CirculationParams::baseline();
         format!(
-            "closed-loop-0d1d 2 ({}, dx {} cm)",
-            self.preset.name, self.preset.dx
+            "closed-loop-0d1d 3 ({}, dx {} cm; P0 {:.1} kPa, terminal R1 = Zc at the prior centre, R_T {:.3} mmHg s/mL, C_pv {:.1} mL/mmHg, R_ej {:.3} mmHg s/mL)",
+            self.preset.name,
+            self.preset.dx,
+            REFERENCE_PRESSURE_DYN_CM2 / 1e4,
+            TERMINAL_RESISTANCE_MMHG_S_ML,
+            MMHG / heart.pulmonary.e_pu,
+            heart.valves.ejection_resistance / MMHG,
         )
     }
 
@@ -60,8 +72,18 @@ mod tests {
             }
             .version()
         };
-        assert_eq!(v("fast"), "closed-loop-0d1d 2 (fast, dx 0.6 cm)");
-        assert_eq!(v("quick"), "closed-loop-0d1d 2 (quick, dx 1 cm)");
-        assert_eq!(v("paper"), "closed-loop-0d1d 2 (paper, dx 0.1 cm)");
+        let model = "P0 10.0 kPa, terminal R1 = Zc at the prior centre, R_T 0.710 mmHg s/mL, C_pv 20.5 mL/mmHg, R_ej 0.090 mmHg s/mL";
+        assert_eq!(
+            v("fast"),
+            format!("closed-loop-0d1d 3 (fast, dx 0.6 cm; {model})")
+        );
+        assert_eq!(
+            v("quick"),
+            format!("closed-loop-0d1d 3 (quick, dx 1 cm; {model})")
+        );
+        assert_eq!(
+            v("paper"),
+            format!("closed-loop-0d1d 3 (paper, dx 0.1 cm; {model})")
+        );
     }
 }

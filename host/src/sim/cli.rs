@@ -128,8 +128,9 @@ pub enum BenchTarget {
     /// differences; JSON on stdout).
     ClosedLoop(crate::closedloop::bench::ClosedLoopBenchArgs),
     /// Closed loop: the 128 prior corners and seeded prior samples through one preset;
-    /// failure rate by kind, cycles and seconds per simulation, and the spread of the
-    /// converged runs' haemodynamic indices (JSON on stdout).
+    /// failure rate by kind, cycles and seconds per simulation, the spread of the
+    /// converged runs' haemodynamic indices and the physiological acceptance table
+    /// (`--json` for JSON).
     Robustness(crate::closedloop::robustness::RobustnessArgs),
 }
 
@@ -173,7 +174,11 @@ pub fn run_bench(args: &BenchArgs) -> anyhow::Result<()> {
         }
         BenchTarget::Robustness(c) => {
             let r = crate::closedloop::robustness::run(c)?;
-            println!("{}", serde_json::to_string_pretty(&r)?);
+            if c.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", crate::closedloop::robustness::render(&r));
+            }
             return Ok(());
         }
     };

@@ -25,22 +25,22 @@
 //! it shortens with RR, diastole more (882, 305, 102 ms), and never fills the beat in
 //! the prior's 40–150 bpm.
 //!
-//! Systolic time intervals, measured on the `quick` baseline with Set B's valve
-//! resistances (`simulate --baseline --params hr=H`, its `haemodynamics`; one-sample
+//! Systolic time intervals, measured on the `quick` baseline of simulator version 3 (Set
+//! B's valve resistances and the LV ejection resistance of `circulation_0d.toml`
+//! [valves]; `simulate --baseline --params hr=H`, its `haemodynamics`; one-sample
 //! resolution, 4 ms), at 40 / 75 / 100 / 150 bpm:
-//! - the aortic valve opens 92 / 116 / 120 / 92 ms after the driver onset (Weissler's PEP
+//! - the aortic valve opens 80 / 104 / 104 / 80 ms after the driver onset (Weissler's PEP
 //!   131 − 0.4·HR: 115 / 101 / 91 / 71);
-//! - LVET is 368 / 264 / 184 / 128 ms (Weissler's 413 − 1.7·HR: 345 / 286 / 243 / 158);
-//! - so the valve closes at 460 / 380 / 304 / 220 ms (QS2 462 / 388 / 336 / 231);
-//! - peak aortic flow is 646 / 746 / 762 / 730 mL/s for stroke volumes of 99 / 87 / 74 /
+//! - LVET is 392 / 288 / 236 / 160 ms (Weissler's 413 − 1.7·HR: 345 / 286 / 243 / 158);
+//! - so the valve closes at 472 / 392 / 340 / 240 ms (QS2 462 / 388 / 336 / 231);
+//! - peak aortic flow is 478 / 521 / 504 / 520 mL/s for stroke volumes of 101 / 89 / 74 /
 //!   53 mL.
 //!
-//! Set A's own T_vc (0.30 s at 60 bpm, scaled by sqrt(RR)) with Set A's valves gave LVET
-//! 316 / 164 / 140 / 116 ms and peak flows of 824–1285 mL/s. What remains: ejection is
-//! still short at 100 bpm, where the diastolic pressure is high (107 mmHg) and the
-//! isovolumic contraction long; and peak flow stays above the 400–600 mL/s of resting
-//! adults, because a time-varying elastance without an internal (ejection) resistance
-//! empties into the low aortic impedance as soon as the valve opens.
+//! Without the ejection resistance (version 2) LVET was 368 / 264 / 184 / 128 ms and the
+//! peak flow 646–762 mL/s: a time-varying elastance without an internal (ejection)
+//! resistance empties into the aortic impedance as soon as the valve opens. Set A's own
+//! T_vc (0.30 s at 60 bpm, scaled by sqrt(RR)) with Set A's valves gave LVET 316 / 164 /
+//! 140 / 116 ms and peak flows of 824–1285 mL/s.
 
 use std::f64::consts::PI;
 

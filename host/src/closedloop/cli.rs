@@ -190,6 +190,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             haemo.weissler_ejection_time_ms,
             opt(haemo.stroke_volume_ml, 1)
         );
+        println!(
+            "peak flow / stroke volume {} 1/s, aortic PWV {} m/s ({} × the wall law's c0), arterial compliance {:.2} (tree) + {:.2} (terminals) mL/mmHg",
+            opt(haemo.peak_flow_per_stroke_volume, 2),
+            opt(haemo.aortic_pwv_m_s, 2),
+            opt(haemo.aortic_pwv_over_c0, 2),
+            haemo.tree_compliance_ml_mmhg,
+            haemo.terminal_compliance_ml_mmhg
+        );
     }
     Ok(())
 }

@@ -29,15 +29,20 @@
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
 //! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
-//! Cost on 2 idle cores (measured, `quick`, simulator version 2, 771 s in all): the
-//! dataset 345 s (5.80 simulations/s, none failing); training 385 s for the 7
-//! device-size models (ppg+apw+bcg 100 epochs, the others 40), two at a time on one
-//! thread each (742 s of single-thread epochs; at 40 epochs for all, 268 s); evaluation
-//! 14 s; the export with its 300-draw float-vs-quantised check 27 s; the sensitivity
-//! section a few seconds. (The
+//! Cost on 2 idle cores (measured, `quick`, simulator version 3, 1048 s in all): the
+//! dataset 303 s (6.61 simulations/s, none failing); training 677 s for the 7
+//! device-size models (ppg+apw+bcg 100 epochs at 6.0 s each, the others 40), two at a
+//! time on one thread each (1317 s of single-thread epochs); evaluation 20 s; the export
+//! with its 300-draw float-vs-quantised check 49 s; the sensitivity section a few
+//! seconds. The previous measurement (simulator version 2, another machine) was 771 s:
+//! dataset 345 s, training 385 s (742 s of epochs, 3.4 s per epoch of ppg+apw+bcg). Here
+//! version 2's binary takes 6.4 s per epoch of ppg+apw+bcg on version 3's dataset, and
+//! one binary trains 400-simulation datasets of both versions equally fast (0.88 s per
+//! epoch on version 3's, 1.29 on version 2's), so the training difference is the
+//! machine's; the simulator's dataset is 12 % faster. (The
 //! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
 //! dataset, for the same accuracy.)
-//! `paper`: 10,000 `fast` simulations (≈ 1.05 s each per core) and up to 5000 epochs
+//! `paper`: 10,000 `fast` simulations (≈ 0.54 s each per core on version 3) and up to 5000 epochs
 //! × 21 models: days on 2 cores; meant for a bigger machine (`--jobs`).
 //!
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on

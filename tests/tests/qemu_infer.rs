@@ -74,8 +74,9 @@ const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, all three budgets met and held at the budget. Measured on
 /// models/device.ctm (format v3, int16 CNN activations): nRF52840 image 253,716 B, RAM
-/// 49,168 B static + 6,496 B stack = 55,664 B, 18,981,760 instructions (preprocess
-/// 3.11 M, CNN 6.59 M, flow 8.91 M, summaries 0.37 M).
+/// 49,168 B static + 6,496 B stack = 55,664 B, 19,018,320 instructions (preprocess
+/// 3.11 M, CNN 6.59 M, flow 8.95 M, summaries 0.38 M; the model trained on simulator
+/// version 3).
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
 const INSTRUCTIONS_HELD: u64 = INSTRUCTION_BUDGET;

@@ -14,6 +14,7 @@ use super::physiology::{Check, Target, check_prior};
 use super::preset::Preset;
 use super::run::simulate;
 use crate::dataset::prior::Prior;
+use crate::dataset::simulator::BIOMARKERS;
 use crate::sim::SimError;
 use anyhow::Result;
 use rayon::prelude::*;
@@ -128,8 +129,12 @@ impl Spread {
 /// Reads one index off a run's haemodynamics and biomarkers.
 type IndexOf = fn(&Haemodynamics, &[f64; 13]) -> Option<f64>;
 
-/// The haemodynamic indices of the spread (name → how to read it), biomarkers in
-/// `BIOMARKERS` order.
+/// Biomarker `key` of `b` (`BIOMARKERS` order).
+fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
+    BIOMARKERS.iter().position(|(k, _)| *k == key).map(|i| b[i])
+}
+
+/// The haemodynamic indices of the spread (name → how to read it).
 const INDICES: [(&str, IndexOf); 20] = [
     ("aortic_pulse_pressure_mmhg", |h, _| {
         Some(h.aortic_systolic_mmhg - h.aortic_diastolic_mmhg)
@@ -138,13 +143,13 @@ const INDICES: [(&str, IndexOf); 20] = [
         Some(h.radial_systolic_mmhg - h.radial_diastolic_mmhg)
     }),
     ("pulse_amplification", |h, _| h.pulse_amplification),
-    ("map_mmhg", |_, b| Some(b[3])),
-    ("co_l_min", |_, b| Some(b[1])),
-    ("cvp_mmhg", |_, b| Some(b[4])),
-    ("pcwp_mmhg", |_, b| Some(b[6])),
-    ("mpap_mmhg", |_, b| Some(b[5])),
-    ("svr_dyn_s_cm5", |_, b| Some(b[7])),
-    ("lv_ef_percent", |_, b| Some(b[9])),
+    ("map_mmhg", |_, b| biomarker(b, "map")),
+    ("co_l_min", |_, b| biomarker(b, "co")),
+    ("cvp_mmhg", |_, b| biomarker(b, "cvp")),
+    ("pcwp_mmhg", |_, b| biomarker(b, "pcwp")),
+    ("mpap_mmhg", |_, b| biomarker(b, "mpap")),
+    ("svr_dyn_s_cm5", |_, b| biomarker(b, "svr")),
+    ("lv_ef_percent", |_, b| biomarker(b, "lv_ef")),
     ("peak_aortic_flow_ml_s", |h, _| {
         Some(h.peak_aortic_flow_ml_s)
     }),
@@ -466,7 +471,12 @@ pub fn sensitivities(
         c.target_text = format!(">= {:.0} % of pairs", 100.0 * at_least);
         c
     };
-    let bio = |o: &Outcome, i: usize| o.biomarkers.map_or(f64::NAN, |b| b[i]);
+    let bio = |o: &Outcome, key: &str| {
+        o.biomarkers
+            .as_ref()
+            .and_then(|b| biomarker(b, key))
+            .unwrap_or(f64::NAN)
+    };
     let (b, ees, fast_hr) = (&outcomes[k], &outcomes[k + 1], &outcomes[k + 2]);
     let in_range = |row, q: &str, v: f64, lo: f64, hi: f64| {
         Check::of(row, q, Target::MedianIn { lo, hi }, &[v])
@@ -494,25 +504,25 @@ pub fn sensitivities(
         in_range(
             10,
             "PCWP rise at LV Ees 0.5, mmHg",
-            bio(ees, 6) - bio(b, 6),
+            bio(ees, "pcwp") - bio(b, "pcwp"),
             5.0,
             f64::INFINITY,
         ),
         in_range(
             10,
             "LV EF at LV Ees 0.5, %",
-            bio(ees, 9),
+            bio(ees, "lv_ef"),
             f64::NEG_INFINITY,
             35.0,
         ),
         in_range(
             10,
             "CO ratio HR 150 / 75",
-            bio(fast_hr, 1) / bio(b, 1),
+            bio(fast_hr, "co") / bio(b, "co"),
             0.0,
             1.35,
         ),
-        in_range(11, "baseline MAP, mmHg", bio(b, 3), 87.0, 93.0),
+        in_range(11, "baseline MAP, mmHg", bio(b, "map"), 87.0, 93.0),
         in_range(
             11,
             "baseline aortic PP, mmHg",
@@ -536,10 +546,10 @@ pub fn sensitivities(
             0.0,
             600.0,
         ),
-        in_range(11, "baseline CVP, mmHg", bio(b, 4), 2.0, 8.0),
-        in_range(11, "baseline PCWP, mmHg", bio(b, 6), 6.0, 12.0),
-        in_range(11, "baseline CO, L/min", bio(b, 1), 5.0, 6.5),
-        in_range(11, "baseline LV EF, %", bio(b, 9), 55.0, 70.0),
+        in_range(11, "baseline CVP, mmHg", bio(b, "cvp"), 2.0, 8.0),
+        in_range(11, "baseline PCWP, mmHg", bio(b, "pcwp"), 6.0, 12.0),
+        in_range(11, "baseline CO, L/min", bio(b, "co"), 5.0, 6.5),
+        in_range(11, "baseline LV EF, %", bio(b, "lv_ef"), 55.0, 70.0),
     ];
     for c in &mut checks[3..] {
         if let Target::MedianIn { lo, hi } = c.target {

@@ -96,12 +96,48 @@ fn baseline_writes_signals_biomarkers_and_plot_in_the_physiological_ranges() {
 }
 
 #[test]
+fn theta_takes_negative_numbers_and_names_what_lies_outside_the_prior() {
+    // k2's whole prior range is negative; this θ is physical but k1 lies outside the prior.
+    let out = temp("theta");
+    let o = cardiotwin(&[
+        "simulate",
+        "--theta",
+        "75",
+        "2e7",
+        "-22.53",
+        "865000",
+        "2.88",
+        "1",
+        "1",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--json",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("outside the prior box") && err.contains("k1 = 20000000"),
+        "{err}"
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("--json prints JSON");
+    assert_eq!(j["theta"][2], -22.53);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
 fn bad_parameters_are_named_and_nothing_is_written() {
     for (params, says) in [
         ("hr=fast", "--params hr: 'fast' is not a number"),
         ("heart_rate=70", "unknown key 'heart_rate'"),
         ("hr", "is not key=value"),
         ("hr=inf", "parameters must be finite"),
+        // Impossible values are typed errors naming the parameter, not runs (#24).
+        ("lv_ees=-1", "lv_ees = -1 must be > 0"),
+        ("lv_ees=0", "lv_ees = 0 must be > 0"),
+        ("c_scale=0", "c_scale = 0 must be > 0"),
+        ("r2_scale=-0.5", "r2_scale = -0.5 must be > 0"),
+        ("hr=0", "hr = 0 must be > 0"),
+        ("k3=-1e6", "gives Eh/r0"),
     ] {
         let out = temp("bad");
         let o = cardiotwin(&[

@@ -22,6 +22,7 @@ pub struct SimulateArgs {
         long,
         value_delimiter = ',',
         num_args = 7,
+        allow_negative_numbers = true,
         conflicts_with = "prior_sample"
     )]
     pub theta: Option<Vec<f64>>,
@@ -105,8 +106,19 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if !vals.iter().all(|v| v.is_finite()) {
         bail!("parameters must be finite: {vals:?}");
     }
-    if args.theta.is_some() && !prior.contains(&vals) {
-        eprintln!("note: parameters lie outside the prior box (the model still runs)");
+    theta.check_physical(&crate::anatomy::ArterialTree::bundled()?)?;
+    if !prior.contains(&vals) {
+        let outside: Vec<String> = Theta::NAMES
+            .iter()
+            .zip(&prior.dims)
+            .zip(vals)
+            .filter(|((_, d), v)| !(d.low..=d.high).contains(v))
+            .map(|((n, d), v)| format!("{n} = {v} (prior {}–{})", d.low, d.high))
+            .collect();
+        eprintln!(
+            "note: parameters outside the prior box (the model still runs): {}",
+            outside.join(", ")
+        );
     }
     let mut preset = Preset::named(&args.preset)?;
     if let Some(dx) = args.dx {

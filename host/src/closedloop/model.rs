@@ -47,7 +47,111 @@ pub struct Theta {
     pub c_scale: f64,
 }
 
+/// Why a parameter set cannot be simulated at all (values outside the prior but
+/// physical still run; these are not physical).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ThetaError {
+    /// A parameter is NaN or infinite.
+    #[error("parameter {name} = {value} is not finite")]
+    NotFinite {
+        /// Parameter name (prior order: hr, k1, k2, k3, lv_ees, r2_scale, c_scale).
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A rate, elastance, resistance or compliance factor that must be positive is not.
+    #[error("parameter {name} = {value} must be > 0 ({what})")]
+    NotPositive {
+        /// Parameter name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it is.
+        what: &'static str,
+    },
+    /// The wall law gives a non-positive stiffness somewhere in the tree.
+    #[error(
+        "wall law k1 = {k1}, k2 = {k2}, k3 = {k3} gives Eh/r0 = k1*exp(k2*r0) + k3 = {stiffness:.4e} dyn/cm^2 <= 0 at r0 = {r0} cm (artery '{artery}'): a vessel wall must be stiff"
+    )]
+    WallStiffness {
+        /// k1, dyn/cm².
+        k1: f64,
+        /// k2, 1/cm.
+        k2: f64,
+        /// k3, dyn/cm².
+        k3: f64,
+        /// The smallest Eh/r0 over the tree's radii, dyn/cm².
+        stiffness: f64,
+        /// The radius where it is smallest, cm.
+        r0: f64,
+        /// The artery with that radius.
+        artery: String,
+    },
+}
+
 impl Theta {
+    /// Parameter names in prior order.
+    pub const NAMES: [&'static str; 7] = ["hr", "k1", "k2", "k3", "lv_ees", "r2_scale", "c_scale"];
+
+    /// The parameters in prior order.
+    pub fn to_array(&self) -> [f64; 7] {
+        [
+            self.hr,
+            self.k1,
+            self.k2,
+            self.k3,
+            self.lv_ees,
+            self.r2_scale,
+            self.c_scale,
+        ]
+    }
+
+    /// Checks that the parameters describe a physical circulation on `tree`: all finite,
+    /// heart rate, LV elastance and both scale factors positive, and the wall law's
+    /// Eh/r0 positive at every artery's radius.
+    pub fn check_physical(&self, tree: &ArterialTree) -> Result<(), ThetaError> {
+        for (name, value) in Self::NAMES.into_iter().zip(self.to_array()) {
+            if !value.is_finite() {
+                return Err(ThetaError::NotFinite { name, value });
+            }
+        }
+        for (name, value, what) in [
+            ("hr", self.hr, "heart rate, bpm"),
+            ("lv_ees", self.lv_ees, "LV end-systolic elastance, mmHg/mL"),
+            (
+                "r2_scale",
+                self.r2_scale,
+                "factor on every terminal resistance R2",
+            ),
+            (
+                "c_scale",
+                self.c_scale,
+                "factor on every terminal compliance C",
+            ),
+        ] {
+            if value <= 0.0 {
+                return Err(ThetaError::NotPositive { name, value, what });
+            }
+        }
+        let stiffness = |r0: f64| self.k1 * (self.k2 * r0).exp() + self.k3;
+        if let Some(a) = tree
+            .arteries()
+            .iter()
+            .min_by(|a, b| stiffness(a.radius).total_cmp(&stiffness(b.radius)))
+            && stiffness(a.radius) <= 0.0
+        {
+            return Err(ThetaError::WallStiffness {
+                k1: self.k1,
+                k2: self.k2,
+                k3: self.k3,
+                stiffness: stiffness(a.radius),
+                r0: a.radius,
+                artery: a.name.clone(),
+            });
+        }
+        Ok(())
+    }
+
     /// From a prior-ordered slice.
     pub fn from_slice(v: &[f64]) -> Result<Self> {
         match v {
@@ -162,6 +266,7 @@ impl ClosedLoop {
     /// Builds the loop for `theta` with the bundled anatomy and heart parameters.
     pub fn new(theta: &Theta, preset: &Preset) -> Result<Self> {
         let tree = ArterialTree::bundled()?;
+        theta.check_physical(&tree)?;
         let geometry = Geometry::bundled(&tree)?;
         let heart_params = CirculationParams::baseline()
             .with_hr(theta.hr)

@@ -209,7 +209,8 @@ pub struct RobustnessReport {
 }
 
 /// Kind of a failed simulation, from its typed error: `not-periodic`, `non-finite`,
-/// `junction`, `boundary`, `inlet-coupling`, `initial-state`, `cfl`, `panic`, `other`.
+/// `junction`, `boundary`, `inlet-coupling`, `initial-state`, `cfl`, `circulation`,
+/// `non-physiological`, `parameters`, `panic`, `other`.
 pub fn failure_kind(e: &anyhow::Error) -> &'static str {
     for cause in e.chain() {
         if let Some(s) = cause.downcast_ref::<SimError>() {
@@ -230,6 +231,12 @@ pub fn failure_kind(e: &anyhow::Error) -> &'static str {
             .is_some()
         {
             return "circulation";
+        }
+        if cause.is::<super::run::NonPhysiological>() {
+            return "non-physiological";
+        }
+        if cause.is::<super::model::ThetaError>() {
+            return "parameters";
         }
     }
     "other"

@@ -332,6 +332,42 @@ impl ClosedLoopRun {
     }
 }
 
+/// A run whose biomarkers no circulation can have (an ejection fraction outside 0–100 %,
+/// a non-positive volume or cardiac output): a failure, never a converged result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("non-physiological result: {biomarker} = {value:.4} {unit} outside {bounds}")]
+pub struct NonPhysiological {
+    /// Biomarker key.
+    pub biomarker: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// Its unit.
+    pub unit: &'static str,
+    /// The physical bounds, in words.
+    pub bounds: &'static str,
+}
+
+/// Checks the biomarkers against the bounds of any circulation ([`NonPhysiological`]).
+pub fn check_physiological(b: &[f64; 13]) -> Result<(), NonPhysiological> {
+    use crate::dataset::simulator::BIOMARKERS;
+    for (i, (key, unit)) in BIOMARKERS.iter().enumerate() {
+        let v = b[i];
+        let bounds = match *key {
+            "lv_ef" | "rv_ef" if !(v > 0.0 && v <= 100.0) => "(0, 100] %",
+            "lv_edv" | "lv_esv" | "co" if v <= 0.0 || !v.is_finite() => "> 0",
+            _ if !v.is_finite() => "finite values",
+            _ => continue,
+        };
+        return Err(NonPhysiological {
+            biomarker: key,
+            value: v,
+            unit,
+            bounds,
+        });
+    }
+    Ok(())
+}
+
 /// Runs `theta` with `preset`; `progress(cycle, apw_change)` is called after each cycle.
 pub fn simulate(
     theta: &Theta,
@@ -432,6 +468,7 @@ pub fn simulate(
         }
     }
     let biomarkers = acc.biomarkers(theta)?;
+    check_physiological(&biomarkers)?;
     let compliance_ml_mmhg = m
         .compliance_split(biomarkers[3])
         .unwrap_or((f64::NAN, f64::NAN));
@@ -563,5 +600,32 @@ impl CycleAccumulator {
             lv_edv,
             lv_esv,
         ])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_physiological;
+
+    #[test]
+    fn impossible_biomarkers_are_a_failure_naming_the_biomarker() {
+        let mut b = [
+            2.88, 6.7, 75.0, 90.0, 5.5, 16.3, 6.3, 1012.0, 120.0, 67.2, 67.5, 132.4, 43.4,
+        ];
+        assert!(check_physiological(&b).is_ok());
+        b[10] = 199.9;
+        let e = check_physiological(&b).unwrap_err();
+        assert_eq!(e.biomarker, "rv_ef");
+        assert!(
+            e.to_string()
+                .contains("rv_ef = 199.9000 % outside (0, 100] %"),
+            "{e}"
+        );
+        b[10] = 67.5;
+        b[12] = -3.0;
+        assert_eq!(check_physiological(&b).unwrap_err().biomarker, "lv_esv");
+        b[12] = 43.4;
+        b[6] = f64::NAN;
+        assert_eq!(check_physiological(&b).unwrap_err().biomarker, "pcwp");
     }
 }

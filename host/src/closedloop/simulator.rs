@@ -1,7 +1,8 @@
 //! The closed loop as a dataset simulator.
 
-use super::model::{MMHG, Theta};
+use super::model::{MMHG, Theta, ThetaError};
 use super::preset::Preset;
+use super::run::NonPhysiological;
 use super::run::simulate;
 use crate::anatomy::tree::{REFERENCE_PRESSURE_DYN_CM2, TERMINAL_RESISTANCE_MMHG_S_ML};
 use crate::circulation::params::CirculationParams;
@@ -44,7 +45,14 @@ impl Simulator for ClosedLoopSimulator {
             message: e.to_string(),
         })?;
         let run = simulate(&th, &self.preset, |_, _| {}).map_err(|e| Failure {
-            kind: "numerical".into(),
+            kind: if e.chain().any(|c| c.is::<NonPhysiological>()) {
+                "non_physiological"
+            } else if e.chain().any(|c| c.is::<ThetaError>()) {
+                "other"
+            } else {
+                "numerical"
+            }
+            .into(),
             message: format!("{e:#}"),
         })?;
         if !run.converged {

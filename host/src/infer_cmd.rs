@@ -161,8 +161,10 @@ pub fn infer(
     offset: Option<u64>,
     strict: bool,
 ) -> Result<InferReport> {
-    if samples == 0 {
-        bail!("--samples must be at least 1");
+    // Checked before anything is allocated for the draws.
+    let limit = cardiotwin_firmware::limits::MAX_SAMPLES;
+    if samples == 0 || samples > limit {
+        bail!("--samples must be 1 to {limit}, got {samples}");
     }
     let needed = model_signals(model);
     let missing: Vec<&str> = needed

@@ -383,3 +383,37 @@ fn sensitivity_finds_the_toy_models_own_parameters() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn impossible_counts_are_refused_before_any_planning() {
+    // The shard list is built up front: a huge --n must be refused at once, naming the
+    // limit, and leave nothing behind.
+    for (n, says) in [
+        ("1000000000000", "more than the 100000000 simulations"),
+        (
+            "18446744073709551615",
+            "more than the 100000000 simulations",
+        ),
+    ] {
+        let out = scratch(&format!("huge-{n}"));
+        let o = generate(&out, &["--n", n]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "--n {n}: {err}");
+        assert!(err.contains(says), "--n {n}: {err}");
+        assert!(!out.exists(), "--n {n}: {} was created", out.display());
+    }
+    // Too many shards for the count.
+    let out = scratch("many-shards");
+    let o = Command::new(bin())
+        .args(["dataset", "generate", "--preset", "toy", "--seed", "11"])
+        .args(["--n", "50000000", "--shard-size", "1", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run cardiotwin");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("use a larger --shard-size"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

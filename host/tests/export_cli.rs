@@ -365,6 +365,35 @@ fn export_writes_a_deterministic_ctm_and_card_and_infer_runs_on_files() {
         &p(&bcg),
     ]);
     assert!(err.contains("no rate"), "{err}");
+    // A draw count beyond the firmware's limit is refused before anything is allocated
+    // for it: a clean error, not an out-of-memory abort or a capacity-overflow panic.
+    for n in [
+        "1048577",
+        "1000000000",
+        "4294967296",
+        "18446744073709551615",
+        "0",
+    ] {
+        let o = cardiotwin(&[
+            "infer",
+            "--model",
+            &s(&ctm),
+            "--ppg",
+            &p(&ppg),
+            "--apw",
+            &p(&apw),
+            "--bcg",
+            &p(&bcg),
+            "--samples",
+            n,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "--samples {n}: {err}");
+        assert!(
+            err.contains(&format!("--samples must be 1 to 1048576, got {n}")),
+            "--samples {n}: {err}"
+        );
+    }
     let err = fails(&[
         "infer",
         "--model",

@@ -88,9 +88,29 @@ fn simulate_one(sim: &dyn Simulator, prior: &Prior, seed: u64, index: u64) -> Re
 
 /// Prepares `opts.out` for (re)generation and returns its manifest with only verified
 /// shards listed, plus (resumed, dropped) shard counts.
+/// The most simulations one dataset holds (checked before anything is planned: the
+/// shard list is built up front).
+pub const MAX_SIMULATIONS: u64 = 100_000_000;
+/// The most shards one dataset is split into.
+pub const MAX_SHARDS: u64 = 1_000_000;
+
 fn prepare(opts: &GenerateOptions, sim: &dyn Simulator) -> Result<(Manifest, u64, u64)> {
     if opts.n == 0 || opts.shard_size == 0 {
         bail!("--n and --shard-size must be at least 1");
+    }
+    if opts.n > MAX_SIMULATIONS {
+        bail!(
+            "--n {} is more than the {MAX_SIMULATIONS} simulations one dataset holds",
+            opts.n
+        );
+    }
+    if opts.n.div_ceil(opts.shard_size) > MAX_SHARDS {
+        bail!(
+            "--n {} in shards of {} makes {} shards, more than {MAX_SHARDS}; use a larger --shard-size",
+            opts.n,
+            opts.shard_size,
+            opts.n.div_ceil(opts.shard_size)
+        );
     }
     if opts.job.count == 0 || opts.job.index >= opts.job.count {
         bail!(

@@ -94,7 +94,10 @@ pub const MAX_SIMULATIONS: u64 = 100_000_000;
 /// The most shards one dataset is split into.
 pub const MAX_SHARDS: u64 = 1_000_000;
 
-fn prepare(opts: &GenerateOptions, sim: &dyn Simulator) -> Result<(Manifest, u64, u64)> {
+fn prepare(
+    opts: &GenerateOptions,
+    sim: &dyn Simulator,
+) -> Result<(Manifest, u64, u64, super::lock::DatasetLock)> {
     if opts.n == 0 || opts.shard_size == 0 {
         bail!("--n and --shard-size must be at least 1");
     }
@@ -121,6 +124,7 @@ fn prepare(opts: &GenerateOptions, sim: &dyn Simulator) -> Result<(Manifest, u64
     }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("cannot create {}", opts.out.display()))?;
+    let lock = super::lock::DatasetLock::acquire(&opts.out)?;
     let fresh = Manifest::new(
         sim.version(),
         &opts.preset,
@@ -181,13 +185,13 @@ fn prepare(opts: &GenerateOptions, sim: &dyn Simulator) -> Result<(Manifest, u64
         }
     }
     m.write(&opts.out)?;
-    Ok((m, before - dropped, dropped))
+    Ok((m, before - dropped, dropped, lock))
 }
 
 /// Generates (or completes) the dataset in `opts.out`.
 pub fn generate(opts: &GenerateOptions, sim: &dyn Simulator) -> Result<GenerateSummary> {
     let start = Instant::now();
-    let (mut m, resumed, redone) = prepare(opts, sim)?;
+    let (mut m, resumed, redone, _lock) = prepare(opts, sim)?;
     let done: std::collections::BTreeSet<u64> = m.shards.iter().map(|s| s.index).collect();
     let todo: Vec<u64> = m
         .job_shards()

@@ -51,6 +51,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary> {
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _lock = super::lock::DatasetLock::acquire(out)?;
     let mut merged = base.clone();
     merged.shards.clear();
     merged.job = Job { index: 0, count: 1 };

@@ -6,12 +6,14 @@
 //! - [`npy`]: the `.npy` reader/writer.
 //! - [`manifest`], [`store`]: the manifest, shard files, atomic writes, checksums.
 //! - [`generate`]: parallel, resumable generation; [`info`], [`merge`], [`plot`].
+//! - [`lock`]: one writer per dataset directory.
 //! - [`sensitivity`]: which prior parameters each biomarker and signal feature depends on.
 //! - [`cli`]: `cardiotwin dataset …`.
 
 pub mod cli;
 pub mod generate;
 pub mod info;
+pub mod lock;
 pub mod manifest;
 pub mod merge;
 pub mod npy;

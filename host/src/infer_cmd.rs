@@ -116,8 +116,7 @@ pub fn read_signal_file(path: &Path, column: usize) -> Result<Vec<f32>> {
         .and_then(|e| e.to_str())
         .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
     let values = if is_npy {
-        let bytes = std::fs::read(path)
-            .with_context(|| format!("cannot read signal file {}", path.display()))?;
+        let bytes = crate::signal_io::read_signal_bytes(path, 8)?;
         let a = npy::read(&mut bytes.as_slice())
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let ok = match a.shape.as_slice() {

@@ -34,6 +34,27 @@ impl std::str::FromStr for SignalArg {
     }
 }
 
+/// The longest recording worth reading, samples: one hour at the preprocessing's highest
+/// input rate (2000 Hz). The wearable keeps only the latest 8.2 s window, so anything
+/// longer is a wrong file, refused before it is read into memory.
+pub const MAX_SIGNAL_SAMPLES: u64 = 3600 * 2000;
+
+/// Reads the bytes of a signal file after checking its size against
+/// [`MAX_SIGNAL_SAMPLES`] at `bytes_per_sample` (plus 1 MiB for headers).
+pub fn read_signal_bytes(path: &Path, bytes_per_sample: u64) -> Result<Vec<u8>> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("cannot read signal file {}", path.display()))?
+        .len();
+    let limit = MAX_SIGNAL_SAMPLES * bytes_per_sample + (1 << 20);
+    if len > limit {
+        bail!(
+            "{}: {len} bytes is longer than any recording worth reading (at most {limit} bytes: one hour at 2000 Hz, {bytes_per_sample} bytes per sample)",
+            path.display()
+        );
+    }
+    std::fs::read(path).with_context(|| format!("cannot read signal file {}", path.display()))
+}
+
 /// Reads a one-channel signal.
 ///
 /// - `.csv` / `.txt`: one number per line, or several comma-separated columns of
@@ -45,8 +66,9 @@ pub fn read_signal(path: &Path, column: usize) -> Result<Vec<f32>> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("cannot read signal file {}", path.display()))?;
+    // A CSV line of one sample is at most ~32 bytes (more columns: more per line).
+    let per_sample = if ext == "f32" { 4 } else { 32 };
+    let bytes = read_signal_bytes(path, per_sample)?;
     let values = match ext.as_str() {
         "csv" | "txt" => parse_csv(&bytes, column)
             .with_context(|| format!("in signal file {}", path.display()))?,
@@ -115,5 +137,24 @@ mod tests {
         assert_eq!(v, vec![1.5, 2.5]);
         let err = parse_csv(b"1\nx\n", 0).unwrap_err();
         assert!(format!("{err:#}").contains("line 2"));
+    }
+
+    #[test]
+    fn an_oversized_file_is_refused_before_it_is_read() {
+        // A sparse 1 GB file: refused from its size alone, no gigabyte read.
+        let dir = std::env::temp_dir().join(format!("cardiotwin-sig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["big.csv", "big.f32"] {
+            let path = dir.join(name);
+            let f = std::fs::File::create(&path).unwrap();
+            f.set_len(1 << 30).unwrap();
+            drop(f);
+            let e = format!("{:#}", read_signal(&path, 0).unwrap_err());
+            assert!(e.contains("longer than any recording worth reading"), "{e}");
+        }
+        let small = dir.join("small.csv");
+        std::fs::write(&small, "1\n2\n3\n").unwrap();
+        assert_eq!(read_signal(&small, 0).unwrap(), vec![1.0, 2.0, 3.0]);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

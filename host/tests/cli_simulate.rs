@@ -160,3 +160,44 @@ fn bad_parameters_are_named_and_nothing_is_written() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("give --baseline"));
 }
+
+#[test]
+fn a_rerun_replaces_every_output_and_an_unusable_out_fails_before_simulating() {
+    let out = temp("rerun");
+    std::fs::create_dir_all(&out).expect("dir");
+    // A plot left by an earlier run must not survive a run without --plot.
+    std::fs::write(out.join("simulation.png"), b"stale").expect("stale plot");
+    let o = cardiotwin(&[
+        "simulate",
+        "--baseline",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.join("simulation.png").exists(), "stale plot kept");
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .expect("list")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().all(|n| !n.starts_with(".tmp-")),
+        "temporary files left: {names:?}"
+    );
+    // --out naming a regular file: refused at once, nothing simulated.
+    let file = out.join("signals.csv");
+    let t0 = std::time::Instant::now();
+    let o = cardiotwin(&[
+        "simulate",
+        "--baseline",
+        "--out",
+        file.to_str().expect("utf-8"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cannot create"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(t0.elapsed().as_secs_f64() < 5.0, "it simulated first");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -127,6 +127,17 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         }
         preset.dx = dx;
     }
+    // The output directory must be usable before minutes of simulation are spent.
+    std::fs::create_dir_all(&args.out).with_context(|| {
+        format!(
+            "cannot create {} (checked before simulating)",
+            args.out.display()
+        )
+    })?;
+    let probe = args.out.join(format!(".tmp-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("cannot write into {}", args.out.display()))?;
+    let _ = std::fs::remove_file(&probe);
     let tty = std::io::stderr().is_terminal();
     let r = simulate(&theta, &preset, |c, change| {
         if tty {
@@ -136,9 +147,10 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if tty {
         eprintln!();
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    write_csv(&args.out.join("signals.csv"), &r)?;
+    // Every file is written under a temporary name and renamed into place, the
+    // biomarkers last; a stale plot of an earlier run is removed.
+    let tmp_csv = args.out.join(".tmp-signals.csv");
+    write_csv(&tmp_csv, &r)?;
     let haemo = haemodynamics(&r, theta.hr);
     let summary = serde_json::json!({
         "preset": preset.name,
@@ -153,19 +165,22 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "wall_s": r.wall_s,
         "haemodynamics": haemo,
     });
-    std::fs::write(
-        args.out.join("biomarkers.json"),
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )
-    .with_context(|| {
-        format!(
-            "cannot write {}",
-            args.out.join("biomarkers.json").display()
-        )
-    })?;
+    let png = args.out.join("simulation.png");
     if args.plot {
-        plot(&args.out.join("simulation.png"), &r)?;
+        let tmp_png = args.out.join(".tmp-simulation.png");
+        plot(&tmp_png, &r)?;
+        std::fs::rename(&tmp_png, &png)
+            .with_context(|| format!("cannot write {}", png.display()))?;
+    } else if png.exists() {
+        std::fs::remove_file(&png)
+            .with_context(|| format!("cannot remove the earlier run's {}", png.display()))?;
     }
+    let csv = args.out.join("signals.csv");
+    std::fs::rename(&tmp_csv, &csv).with_context(|| format!("cannot write {}", csv.display()))?;
+    crate::dataset::manifest::atomic_write_path(
+        &args.out.join("biomarkers.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+    )?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

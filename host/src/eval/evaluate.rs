@@ -472,11 +472,7 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 pub fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(v)?;
     text.push('\n');
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("cannot create {}", parent.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
 }
 
 /// Reads `RUN/run.json`.

@@ -15,6 +15,7 @@
 use super::config::{Combo, NpeConfig};
 use super::data::{Split, read_manifest};
 use super::train::{TrainData, TrainOptions, TrainOutcome, train_model};
+use crate::dataset::manifest::atomic_write_path;
 use anyhow::{Context, Result, anyhow, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
@@ -239,8 +240,12 @@ pub fn train_run(
     if run_json.is_file() {
         let text = std::fs::read_to_string(&run_json)
             .with_context(|| format!("cannot read {}", run_json.display()))?;
-        let prev: RunInfo = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not valid", run_json.display()))?;
+        let prev: RunInfo = serde_json::from_str(&text).with_context(|| {
+            format!(
+                "{} is not valid JSON (damaged by hand or an older version): delete it and rerun, or use a new run directory",
+                run_json.display()
+            )
+        })?;
         if prev.dataset_identity != info.dataset_identity {
             bail!(
                 "{}: run was made from another dataset; use a new run directory",
@@ -248,10 +253,11 @@ pub fn train_run(
             );
         }
     }
-    std::fs::write(&run_json, serde_json::to_string_pretty(&info)? + "\n")
-        .with_context(|| format!("cannot write {}", run_json.display()))?;
-    std::fs::write(out.join("config.toml"), cfg.to_toml()?)
-        .with_context(|| format!("cannot write {}", out.join("config.toml").display()))?;
+    atomic_write_path(
+        &run_json,
+        (serde_json::to_string_pretty(&info)? + "\n").as_bytes(),
+    )?;
+    atomic_write_path(&out.join("config.toml"), cfg.to_toml()?.as_bytes())?;
     eprintln!(
         "train: {} training / {} validation records ({} test held out; {} failed simulations and {} preprocessing rejects excluded)",
         info.n_train,
@@ -329,8 +335,10 @@ pub fn train_run(
                 sum.entry(combo.name())
                     .or_default()
                     .insert(format!("seed{k}"), o.clone());
-                std::fs::write(&metrics_path, serde_json::to_string_pretty(&*sum)? + "\n")
-                    .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+                atomic_write_path(
+                    &metrics_path,
+                    (serde_json::to_string_pretty(&*sum)? + "\n").as_bytes(),
+                )?;
             }
             let failed = r.is_err();
             results.lock().map_err(|_| anyhow!("results poisoned"))?[i] = Some(r);

@@ -167,15 +167,19 @@ impl Split {
     /// Writes `split.json`.
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string(self)?;
-        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+        crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
     }
 
     /// Reads `split.json`.
     pub fn read(path: &Path) -> Result<Split> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a split file", path.display()))
+        serde_json::from_str(&text).with_context(|| {
+            format!(
+                "{} is not a split file (damaged?): delete it only together with the run's models, or use a new run directory",
+                path.display()
+            )
+        })
     }
 }
 

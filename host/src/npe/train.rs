@@ -395,13 +395,18 @@ pub mod files {
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(v)?;
     text.push('\n');
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
+    serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{} is not valid JSON (left by a run of an older version or damaged by hand): delete it to redo that step, or use a new run directory",
+            path.display()
+        )
+    })
 }
 
 fn record_err(what: &Path) -> impl FnOnce(burn::store::RecordError) -> anyhow::Error + '_ {

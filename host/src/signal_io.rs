@@ -98,6 +98,8 @@ pub fn read_signal(path: &Path, column: usize) -> Result<Vec<f32>> {
 
 fn parse_csv(bytes: &[u8], column: usize) -> Result<Vec<f32>> {
     let text = std::str::from_utf8(bytes).context("not UTF-8 text")?;
+    // A UTF-8 byte-order mark (spreadsheet exports) is not part of the first sample.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut out = Vec::new();
     for (line_no, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -111,16 +113,44 @@ fn parse_csv(bytes: &[u8], column: usize) -> Result<Vec<f32>> {
             .with_context(|| format!("line {}: has no column {column} (0-based)", line_no + 1))?;
         match field.parse::<f32>() {
             Ok(v) => out.push(v),
-            Err(_) if out.is_empty() && line_no == 0 => continue, // header
+            Err(_) if line_no == 0 && is_header(line) => continue,
             Err(_) => bail!("line {}: '{field}' is not a number", line_no + 1),
         }
     }
     Ok(out)
 }
 
+/// A header line names its columns: every field starts with a letter, `_` or a quote
+/// (a damaged first sample such as `1.0x` is an error, not a header).
+fn is_header(line: &str) -> bool {
+    line.split(',').all(|f| {
+        f.trim()
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_alphabetic() || c == '_' || c == '"')
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_byte_order_mark_keeps_the_first_sample_and_only_names_make_a_header() {
+        assert_eq!(
+            parse_csv("\u{feff}1.5\n2.5\n".as_bytes(), 0).unwrap(),
+            vec![1.5, 2.5]
+        );
+        assert_eq!(
+            parse_csv("\u{feff}t,ppg\n0,1\n".as_bytes(), 1).unwrap(),
+            vec![1.0]
+        );
+        let e = format!("{:#}", parse_csv(b"1.0x\n2\n", 0).unwrap_err());
+        assert!(
+            e.contains("line 1") && e.contains("'1.0x' is not a number"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn parses_rate_suffix() {

@@ -374,19 +374,12 @@ fn export_writes_a_deterministic_ctm_and_card_and_infer_runs_on_files() {
         "18446744073709551615",
         "0",
     ] {
-        let o = cardiotwin(&[
-            "infer",
-            "--model",
-            &s(&ctm),
-            "--ppg",
-            &p(&ppg),
-            "--apw",
-            &p(&apw),
-            "--bcg",
-            &p(&bcg),
-            "--samples",
-            n,
-        ]);
+        let (model, signals) = (s(&ctm), [p(&ppg), p(&apw), p(&bcg)]);
+        let mut args = vec!["infer", "--model", &model, "--samples", n];
+        for (flag, file) in ["--ppg", "--apw", "--bcg"].into_iter().zip(&signals) {
+            args.extend([flag, file.as_str()]);
+        }
+        let o = cardiotwin(&args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "--samples {n}: {err}");
         assert!(

@@ -46,6 +46,15 @@
 //! 2026); graded 0.6 brings all 20 within 1 % / 2 % (APW at most 1.95 %, biomarkers
 //! 0.76 %) for 1.05 s instead of 0.90 s per simulation on average, so `fast` uses 0.6.
 //!
+//! Simulator version 3 (P0 = 10 kPa, terminal R1 = Zc, the ejection resistance):
+//! `fast` agrees with `paper` on all 20 samples (`bench closed-loop --samples 20`, prior
+//! seed 2026): biomarkers within 0.28 %, signals within 0.49 % NRMS (APW at HR 124). Its
+//! cost fell to 0.54 s and 14.3 cycles per simulation, from version 2's 1.12 s and 33.9
+//! (both versions' binaries at once, one core each, `bench robustness --preset fast
+//! --no-corners --samples 20 --seed 2026 --jobs 1`): a stiffer working point means a
+//! slightly smaller CFL step (679 against 674 steps per baseline cycle), but with matched
+//! terminals the periodic state is reached in fewer than half the cycles.
+//!
 //! `paper` is itself not grid-converged to the 2 % the fast-vs-paper bound asks for on
 //! the high-HR samples where `fast` misses it. Against a uniform dx 0.025 cm run (Courant
 //! 0.9) of prior seed 2026 samples 4 (HR 144) and 12 (HR 121), the APW NRMS is: uniform

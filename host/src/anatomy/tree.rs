@@ -77,7 +77,7 @@ pub const TERMINAL_RESISTANCE_MMHG_S_ML: f64 = 0.71;
 /// the tabulated lumen A0 is the lumen at this pressure, near diastolic (ADAN56's `Pext`,
 /// the pulse-wave database's reference at diastolic pressure). The paper leaves P0
 /// unstated; with P0 = 0 the prior's soft walls sat near the law's ceiling and inflated
-/// the arteries up to 9× A0.
+/// the arteries up to 9× A0 (issue #21's measurement).
 pub const REFERENCE_PRESSURE_DYN_CM2: f64 = 1.0e5;
 
 /// The wall law at the centre of the paper's prior (k1 3.25e6, k2 −10, k3 3.25e5), at

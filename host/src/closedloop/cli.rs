@@ -94,26 +94,18 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         *slot = v;
     }
     let prior = crate::dataset::prior::Prior::paper();
-    let vals = [
-        theta.hr,
-        theta.k1,
-        theta.k2,
-        theta.k3,
-        theta.lv_ees,
-        theta.r2_scale,
-        theta.c_scale,
-    ];
+    let vals = theta.to_array();
     if !vals.iter().all(|v| v.is_finite()) {
         bail!("parameters must be finite: {vals:?}");
     }
     theta.check_physical(&crate::anatomy::ArterialTree::bundled()?)?;
     if !prior.contains(&vals) {
-        let outside: Vec<String> = Theta::NAMES
+        let outside: Vec<String> = prior
+            .dims
             .iter()
-            .zip(&prior.dims)
             .zip(vals)
-            .filter(|((_, d), v)| !(d.low..=d.high).contains(v))
-            .map(|((n, d), v)| format!("{n} = {v} (prior {}–{})", d.low, d.high))
+            .filter(|(d, v)| !(d.low..=d.high).contains(v))
+            .map(|(d, v)| format!("{} = {v} (prior {}–{})", d.name, d.low, d.high))
             .collect();
         eprintln!(
             "note: parameters outside the prior box (the model still runs): {}",
@@ -154,7 +146,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let haemo = haemodynamics(&r, theta.hr);
     let summary = serde_json::json!({
         "preset": preset.name,
-        "theta": [theta.hr, theta.k1, theta.k2, theta.k3, theta.lv_ees, theta.r2_scale, theta.c_scale],
+        "theta": theta.to_array(),
         "biomarkers": BIOMARKERS.iter().zip(r.biomarkers).map(|((k, u), v)| serde_json::json!({"name": k, "unit": u, "value": v})).collect::<Vec<_>>(),
         "cycles": r.cycles,
         "coarse_cycles": r.coarse_cycles,

@@ -38,6 +38,21 @@ pub enum Target {
         /// The floor.
         min: f64,
     },
+    /// Every value lies in `[lo, hi]` (either may be infinite): the target of one
+    /// measured number.
+    Within {
+        /// Lower bound.
+        lo: f64,
+        /// Upper bound.
+        hi: f64,
+    },
+    /// At least `at_least` of the paired changes are positive (each value is one pair's
+    /// change, signed so that positive is the expected direction; a pair with a failed
+    /// run is NaN and counts against).
+    PairsAgree {
+        /// Smallest passing fraction.
+        at_least: f64,
+    },
 }
 
 impl Target {
@@ -49,12 +64,26 @@ impl Target {
             }
             Target::MedianIn { lo, hi } => format!("median {lo}-{hi}"),
             Target::NoneBelow { min } => format!("none below {min}"),
+            Target::Within { lo, hi } => match (lo.is_finite(), hi.is_finite()) {
+                _ if lo == hi => format!("{lo}"),
+                (true, true) => format!("{lo}-{hi}"),
+                (true, false) => format!(">= {lo}"),
+                _ => format!("<= {hi}"),
+            },
+            Target::PairsAgree { at_least } => format!(">= {:.0} % of pairs", 100.0 * at_least),
         }
     }
 
     /// The measured value the target is judged on (fraction, median or minimum) and
     /// whether it passes; `None` for no values.
     pub fn judge(&self, values: &[f64]) -> Option<(f64, bool)> {
+        if let Target::PairsAgree { at_least } = *self {
+            if values.is_empty() {
+                return None;
+            }
+            let f = values.iter().filter(|&&x| x > 0.0).count() as f64 / values.len() as f64;
+            return Some((f, f >= at_least));
+        }
         let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
         if v.is_empty() {
             return None;
@@ -71,6 +100,11 @@ impl Target {
                 (m, (lo..=hi).contains(&m))
             }
             Target::NoneBelow { min } => (v[0], v[0] >= min),
+            Target::Within { lo, hi } => {
+                let worst = if v[0] < lo { v[0] } else { v[v.len() - 1] };
+                (worst, v[0] >= lo && v[v.len() - 1] <= hi)
+            }
+            Target::PairsAgree { .. } => unreachable!("judged above"),
         })
     }
 }
@@ -154,11 +188,9 @@ pub fn check_prior(values: &BTreeMap<&'static str, Vec<f64>>, failures: usize) -
     let mut out = vec![Check::of(
         1,
         "failures",
-        Target::NoneBelow { min: 0.0 },
-        &[-(failures as f64)],
+        Target::Within { lo: 0.0, hi: 0.0 },
+        &[failures as f64],
     )];
-    out[0].target_text = "0".into();
-    out[0].measured = failures as f64;
     for c in prior_criteria() {
         let v = values.get(c.index).map_or(&[][..], |v| &v[..]);
         out.push(Check::of(c.row, c.index, c.target, v));
@@ -174,7 +206,9 @@ pub fn table(checks: &[Check]) -> String {
     );
     for c in checks {
         let measured = match c.target {
-            Target::FractionIn { .. } => format!("{:.1} %", 100.0 * c.measured),
+            Target::FractionIn { .. } | Target::PairsAgree { .. } => {
+                format!("{:.1} %", 100.0 * c.measured)
+            }
             _ => format!("{:.3}", c.measured),
         };
         s.push_str(&format!(
@@ -214,6 +248,18 @@ mod tests {
         );
         assert_eq!(Target::NoneBelow { min: 0.5 }.judge(&v), Some((0.0, false)));
         assert_eq!(Target::NoneBelow { min: 0.0 }.judge(&[f64::NAN]), None);
+        let within = Target::Within {
+            lo: 5.0,
+            hi: f64::INFINITY,
+        };
+        assert_eq!(within.judge(&[5.5]), Some((5.5, true)));
+        assert_eq!(within.judge(&[4.0]), Some((4.0, false)));
+        assert_eq!(within.describe(), ">= 5");
+        let pairs = Target::PairsAgree { at_least: 0.75 };
+        // A failed pair (NaN) counts against.
+        assert_eq!(pairs.judge(&[1.0, 2.0, -1.0, f64::NAN]), Some((0.5, false)));
+        assert_eq!(pairs.judge(&[1.0, 2.0, 3.0, -1.0]), Some((0.75, true)));
+        assert_eq!(pairs.describe(), ">= 75 % of pairs");
     }
 
     #[test]

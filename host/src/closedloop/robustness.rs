@@ -14,7 +14,7 @@ use super::physiology::{Check, Target, check_prior};
 use super::preset::Preset;
 use super::run::simulate;
 use crate::dataset::prior::Prior;
-use crate::dataset::simulator::BIOMARKERS;
+use crate::dataset::simulator::biomarker;
 use crate::sim::SimError;
 use anyhow::Result;
 use rayon::prelude::*;
@@ -129,11 +129,6 @@ impl Spread {
 /// Reads one index off a run's haemodynamics and biomarkers.
 type IndexOf = fn(&Haemodynamics, &[f64; 13]) -> Option<f64>;
 
-/// Biomarker `key` of `b` (`BIOMARKERS` order).
-fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
-    BIOMARKERS.iter().position(|(k, _)| *k == key).map(|i| b[i])
-}
-
 /// The haemodynamic indices of the spread (name → how to read it).
 const INDICES: [(&str, IndexOf); 20] = [
     ("aortic_pulse_pressure_mmhg", |h, _| {
@@ -244,15 +239,7 @@ pub fn failure_kind(e: &anyhow::Error) -> &'static str {
 
 fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
     let t0 = std::time::Instant::now();
-    let th = [
-        theta.hr,
-        theta.k1,
-        theta.k2,
-        theta.k3,
-        theta.lv_ees,
-        theta.r2_scale,
-        theta.c_scale,
-    ];
+    let th = theta.to_array();
     let r = std::panic::catch_unwind(|| simulate(&theta, preset, |_, _| {}));
     let (mut haemo, mut biomarkers, mut ppg_amplitude_ml) = (None, None, None);
     let (kind, message, cycles) = match r {
@@ -456,27 +443,9 @@ pub fn sensitivities(
             })
         }
     };
-    // Fractions over all pairs: a failed run counts as not moving the right way.
-    let fraction = |d: Vec<f64>, rises: bool| {
-        d.iter()
-            .filter(|x| if rises { **x > 0.0 } else { **x < 0.0 })
-            .count() as f64
-            / d.len().max(1) as f64
-    };
-    let share = |row, q: &str, f: f64, at_least: f64| {
-        let mut c = Check::of(
-            row,
-            q,
-            Target::FractionIn {
-                lo: at_least,
-                hi: 1.0,
-                at_least: 1.0,
-            },
-            &[f],
-        );
-        c.measured = f;
-        c.target_text = format!(">= {:.0} % of pairs", 100.0 * at_least);
-        c
+    let falls = |d: Vec<f64>| d.into_iter().map(|x| -x).collect::<Vec<_>>();
+    let pairs_agree = |row, q: &str, changes: Vec<f64>, at_least: f64| {
+        Check::of(row, q, Target::PairsAgree { at_least }, &changes)
     };
     let bio = |o: &Outcome, key: &str| {
         o.biomarkers
@@ -485,52 +454,51 @@ pub fn sensitivities(
             .unwrap_or(f64::NAN)
     };
     let (b, ees, fast_hr) = (&outcomes[k], &outcomes[k + 1], &outcomes[k + 2]);
-    let in_range = |row, q: &str, v: f64, lo: f64, hi: f64| {
-        Check::of(row, q, Target::MedianIn { lo, hi }, &[v])
-    };
+    let within =
+        |row, q: &str, v: f64, lo: f64, hi: f64| Check::of(row, q, Target::Within { lo, hi }, &[v]);
     let h = b.haemodynamics.as_ref();
-    let mut checks = vec![
-        share(
+    let checks = vec![
+        pairs_agree(
             10,
             "radial PP falls, c_scale 0.5 -> 2",
-            fraction(pairs_of(&pp(false)), false),
+            falls(pairs_of(&pp(false))),
             0.9,
         ),
-        share(
+        pairs_agree(
             10,
             "aortic PP falls, c_scale 0.5 -> 2",
-            fraction(pairs_of(&pp(true)), false),
+            falls(pairs_of(&pp(true))),
             0.9,
         ),
-        share(
+        pairs_agree(
             10,
             "PPG amplitude rises, c_scale 0.5 -> 2",
-            fraction(pairs_of(&|o: &Outcome| o.ppg_amplitude_ml), true),
+            pairs_of(&|o: &Outcome| o.ppg_amplitude_ml),
             1.0,
         ),
-        in_range(
+        within(
             10,
             "PCWP rise at LV Ees 0.5, mmHg",
             bio(ees, "pcwp") - bio(b, "pcwp"),
             5.0,
             f64::INFINITY,
         ),
-        in_range(
+        within(
             10,
             "LV EF at LV Ees 0.5, %",
             bio(ees, "lv_ef"),
             f64::NEG_INFINITY,
             35.0,
         ),
-        in_range(
+        within(
             10,
             "CO ratio HR 150 / 75",
             bio(fast_hr, "co") / bio(b, "co"),
             0.0,
             1.35,
         ),
-        in_range(11, "baseline MAP, mmHg", bio(b, "map"), 87.0, 93.0),
-        in_range(
+        within(11, "baseline MAP, mmHg", bio(b, "map"), 87.0, 93.0),
+        within(
             11,
             "baseline aortic PP, mmHg",
             h.map_or(f64::NAN, |h| {
@@ -539,34 +507,25 @@ pub fn sensitivities(
             30.0,
             50.0,
         ),
-        in_range(
+        within(
             11,
             "baseline amplification",
             h.and_then(|h| h.pulse_amplification).unwrap_or(f64::NAN),
             1.2,
             1.6,
         ),
-        in_range(
+        within(
             11,
             "baseline peak aortic flow, mL/s",
             h.map_or(f64::NAN, |h| h.peak_aortic_flow_ml_s),
             0.0,
             600.0,
         ),
-        in_range(11, "baseline CVP, mmHg", bio(b, "cvp"), 2.0, 8.0),
-        in_range(11, "baseline PCWP, mmHg", bio(b, "pcwp"), 6.0, 12.0),
-        in_range(11, "baseline CO, L/min", bio(b, "co"), 5.0, 6.5),
-        in_range(11, "baseline LV EF, %", bio(b, "lv_ef"), 55.0, 70.0),
+        within(11, "baseline CVP, mmHg", bio(b, "cvp"), 2.0, 8.0),
+        within(11, "baseline PCWP, mmHg", bio(b, "pcwp"), 6.0, 12.0),
+        within(11, "baseline CO, L/min", bio(b, "co"), 5.0, 6.5),
+        within(11, "baseline LV EF, %", bio(b, "lv_ef"), 55.0, 70.0),
     ];
-    for c in &mut checks[3..] {
-        if let Target::MedianIn { lo, hi } = c.target {
-            c.target_text = match (lo.is_finite(), hi.is_finite()) {
-                (true, true) => format!("{lo}-{hi}"),
-                (true, false) => format!(">= {lo}"),
-                _ => format!("< {hi}"),
-            };
-        }
-    }
     Ok(Sensitivities {
         pairs,
         checks,

@@ -4,7 +4,7 @@
 use super::model::{AorticPath, ClosedLoop, Observation, Theta};
 use super::preset::Preset;
 use crate::circulation::extrapolate::{SlowMode, SlowModeExtrapolator};
-use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
+use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES, biomarker};
 use anyhow::Result;
 use serde::Serialize;
 
@@ -470,7 +470,7 @@ pub fn simulate(
     let biomarkers = acc.biomarkers(theta)?;
     check_physiological(&biomarkers)?;
     let compliance_ml_mmhg = m
-        .compliance_split(biomarkers[3])
+        .compliance_split(biomarker(&biomarkers, "map").unwrap_or(f64::NAN))
         .unwrap_or((f64::NAN, f64::NAN));
     Ok(ClosedLoopRun {
         compliance_ml_mmhg,

@@ -28,6 +28,11 @@ pub const BIOMARKERS: [(&str, &str); 13] = [
     ("lv_esv", "mL"),
 ];
 
+/// Biomarker `key` of `b` (`BIOMARKERS` order); `None` for an unknown key.
+pub fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
+    BIOMARKERS.iter().position(|(k, _)| *k == key).map(|i| b[i])
+}
+
 /// One successful simulation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Simulation {

@@ -4,20 +4,20 @@
 //! MAF sampling, summaries) on the host.
 //!
 //! Signals are read at their own rates (`FILE@HZ`, or `--rate` for all files without
-//! a suffix) from `.csv`/`.txt` (one column, see [`crate::signal_io::read_signal`]),
-//! raw little-endian `.f32`, or `.npy` (a 1-D array, or 2-D with one row or column, of
-//! f32/f64/i32). The window starts at `--offset` model-rate samples (125 Hz); by
+//! a suffix) by [`crate::signal_io::read_signal`], the reader `preprocess` uses too:
+//! `.csv`/`.txt` (one column, by index or header name: `FILE@HZ:COLUMN`), raw
+//! little-endian `.f32`, or `.npy` (a 1-D array, or 2-D with one row or column, of any
+//! float or integer type). The window starts at `--offset` model-rate samples (125 Hz); by
 //! default at the largest offset all signals allow (the latest 8.192 s, and the
 //! offset the evaluation uses for dataset-length records).
 
-use crate::dataset::npy;
-use crate::signal_io::{SignalArg, read_signal};
+use crate::signal_io::{ColumnSel, SignalArg, read_signal};
 use anyhow::{Context, Result, bail};
 use cardiotwin_firmware::{Model, Scratch};
 use cardiotwin_shared::SignalKind;
 use cardiotwin_shared::pipeline::Preprocessor;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `cardiotwin infer`.
 #[derive(clap::Args, Debug, Clone)]
@@ -25,7 +25,7 @@ pub struct InferArgs {
     /// Exported model (`.ctm`, made by `cardiotwin export-model`).
     #[arg(long)]
     pub model: PathBuf,
-    /// PPG recording, `FILE` or `FILE@HZ` (.csv, .txt, .f32 or .npy).
+    /// PPG recording, `FILE`, `FILE@HZ` or `FILE@HZ:COLUMN` (.csv, .txt, .f32 or .npy).
     #[arg(long)]
     pub ppg: Option<SignalArg>,
     /// Arterial pressure wave recording (mmHg), `FILE` or `FILE@HZ`.
@@ -37,9 +37,9 @@ pub struct InferArgs {
     /// Rate in Hz of every file given without `@HZ`.
     #[arg(long)]
     pub rate: Option<u32>,
-    /// CSV column to read (0-based).
-    #[arg(long, default_value_t = 0)]
-    pub column: usize,
+    /// CSV column of every file without `:COLUMN`: a 0-based index or a header name.
+    #[arg(long, default_value = "0")]
+    pub column: ColumnSel,
     /// Posterior draws.
     #[arg(long, default_value_t = 256)]
     pub samples: usize,
@@ -106,42 +106,6 @@ pub struct InferReport {
     pub seed: u64,
     /// Per biomarker, model order.
     pub biomarkers: Vec<BiomarkerResult>,
-}
-
-/// Reads a one-channel signal file: `.npy` here, everything else through
-/// [`read_signal`]; every sample must be finite.
-pub fn read_signal_file(path: &Path, column: usize) -> Result<Vec<f32>> {
-    let is_npy = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
-    let values = if is_npy {
-        let bytes = crate::signal_io::read_signal_bytes(path, 8)?;
-        let a = npy::read(&mut bytes.as_slice())
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let ok = match a.shape.as_slice() {
-            [_] => true,
-            [r, c] => *r == 1 || *c == 1,
-            _ => false,
-        };
-        if !ok {
-            bail!(
-                "{}: array of shape {:?} is not one signal (use a 1-D array)",
-                path.display(),
-                a.shape
-            );
-        }
-        a.to_f64().into_iter().map(|v| v as f32).collect()
-    } else {
-        read_signal(path, column)?
-    };
-    if values.is_empty() {
-        bail!("{}: no samples", path.display());
-    }
-    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        bail!("{}: sample {i} is not a finite number", path.display());
-    }
-    Ok(values)
 }
 
 /// The model's inputs, in model order.
@@ -296,7 +260,7 @@ fn recording(
     kind: SignalKind,
     arg: &SignalArg,
     rate: Option<u32>,
-    column: usize,
+    column: &ColumnSel,
 ) -> Result<Recording> {
     let rate_hz = match (arg.rate_hz, rate) {
         (Some(r), _) => r,
@@ -309,7 +273,7 @@ fn recording(
     };
     Ok(Recording {
         kind,
-        samples: read_signal_file(&arg.path, column)
+        samples: read_signal(&arg.path, arg.column_or(column))
             .with_context(|| format!("--{} {}", kind.name(), arg.path.display()))?,
         rate_hz,
         source: arg.path.display().to_string(),
@@ -356,7 +320,7 @@ pub fn run(args: &InferArgs) -> Result<()> {
         (SignalKind::Bcg, &args.bcg),
     ] {
         if let Some(a) = arg {
-            recs.push(recording(kind, a, args.rate, args.column)?);
+            recs.push(recording(kind, a, args.rate, &args.column)?);
         }
     }
     let name = args.model.display().to_string();

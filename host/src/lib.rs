@@ -2,7 +2,7 @@
 //! tests and benchmarks can call directly.
 //!
 //! Module map (see `../shared/DESIGN.md` beside the repository):
-//! - [`signal_io`]: reading raw signal files (CSV, raw little-endian f32) at their own rates.
+//! - [`signal_io`]: reading raw signal files (CSV, raw little-endian f32, .npy) at their own rates.
 //! - [`sim`]: the 1D arterial network solver (openBF-format networks, Boileau 2015 benchmark).
 //! - [`preprocess_cmd`]: the `cardiotwin preprocess` command on top of the shared crate.
 //! - [`export`]: `cardiotwin export-model` (trained run → `.ctm` + model card).
@@ -10,6 +10,8 @@
 
 /// The 55-artery tree and its 3D geometry (data in `host/data/network55/`).
 pub mod anatomy;
+/// Ranges of the counts and durations given on the command line.
+pub mod arg_limits;
 /// 0D heart, pulmonary and venous circulation (paper §II.B) for the closed loop.
 pub mod circulation;
 /// The closed-loop 0D-1D simulator: signals and biomarkers.

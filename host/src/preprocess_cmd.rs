@@ -1,14 +1,13 @@
 //! `cardiotwin preprocess`: the shared preprocessing on a raw signal file (or the
 //! bundled demo record), with a report and, optionally, the window as CSV.
 
-use crate::signal_io::{SignalArg, read_signal};
+use crate::signal_io::{ColumnSel, SignalArg, read_signal};
 use anyhow::{Context, Result, bail};
 use cardiotwin_firmware::demo;
 use cardiotwin_shared::digest::{digest_f32, digest_i8};
 use cardiotwin_shared::pipeline::Preprocessor;
 use cardiotwin_shared::{MODEL_RATE_HZ, Quantizer, SignalConfig, SignalKind, WINDOW_LEN};
 use serde::Serialize;
-use std::io::Write;
 use std::path::PathBuf;
 
 /// Arguments of `cardiotwin preprocess`.
@@ -17,15 +16,15 @@ pub struct Args {
     /// Signal kind of the input: apw, ppg or bcg (sets the band and baseline).
     #[arg(long, value_parser = parse_kind, required_unless_present = "demo")]
     pub signal: Option<SignalKind>,
-    /// Raw signal file, `FILE` or `FILE@HZ` (.csv, .txt or .f32).
+    /// Raw signal file, `FILE`, `FILE@HZ` or `FILE@HZ:COLUMN` (.csv, .txt, .f32 or .npy).
     #[arg(long, required_unless_present = "demo")]
     pub input: Option<SignalArg>,
     /// Raw rate in Hz, if not given as `FILE@HZ`.
     #[arg(long)]
     pub rate: Option<u32>,
-    /// CSV column to read (0-based).
-    #[arg(long, default_value_t = 0)]
-    pub column: usize,
+    /// CSV column to read: a 0-based index or a header name (`FILE@HZ:COLUMN` overrides).
+    #[arg(long, default_value = "0")]
+    pub column: ColumnSel,
     /// Window offset in model-rate (125 Hz) samples.
     #[arg(long, default_value_t = 0)]
     pub offset: u64,
@@ -165,6 +164,9 @@ pub fn run(args: &Args) -> Result<()> {
         .map(|s| Quantizer::new(s, args.quant_zero))
         .transpose()
         .context("--quant-scale/--quant-zero")?;
+    if let Some(path) = &args.out {
+        check_out(path)?;
+    }
     let mut reports = Vec::new();
     if args.demo {
         for kind in SignalKind::ALL {
@@ -187,7 +189,7 @@ pub fn run(args: &Args) -> Result<()> {
                 input.path.display()
             ),
         };
-        let raw = read_signal(&input.path, args.column)?;
+        let raw = read_signal(&input.path, input.column_or(&args.column))?;
         let cfg = SignalConfig::default_for(kind);
         reports.push(process(kind, &raw, rate, args.offset, &cfg, quant)?);
     }
@@ -221,11 +223,17 @@ fn write_windows(path: &std::path::Path, reports: &[ChannelReport]) -> Result<()
         }
         text.push('\n');
     }
-    let tmp = path.with_extension("csv.tmp");
-    std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(text.as_bytes()))
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename to {}", path.display()))?;
+    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
+}
+
+/// `--out` must name a file that can be (re)written: checked before any work.
+fn check_out(path: &std::path::Path) -> Result<()> {
+    if path.is_dir() {
+        bail!(
+            "--out {} is a directory; name the CSV file to write",
+            path.display()
+        );
+    }
     Ok(())
 }
 

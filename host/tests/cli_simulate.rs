@@ -92,6 +92,37 @@ fn baseline_writes_signals_biomarkers_and_plot_in_the_physiological_ranges() {
     assert!((t1 - 1.0 / 250.0).abs() < 1e-6, "second sample at {t1} s");
     let png = std::fs::metadata(out.join("simulation.png")).expect("simulation.png");
     assert!(png.len() > 10_000, "plot of {} bytes", png.len());
+
+    // The same signals.csv feeds `infer` column by column (`FILE@HZ:COLUMN`, by header
+    // name), and the shipped device model brackets the simulated HR, MAP and CO.
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/device.ctm");
+    let col = |c: &str| format!("{}@250:{c}", out.join("signals.csv").display());
+    let o = cardiotwin(&[
+        "infer",
+        "--model",
+        model,
+        "--ppg",
+        &col("ppg"),
+        "--apw",
+        &col("apw"),
+        "--bcg",
+        &col("bcg_hf"),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let inferred: serde_json::Value = serde_json::from_slice(&o.stdout).expect("infer --json");
+    for name in ["hr", "map", "co"] {
+        let r = inferred["biomarkers"]
+            .as_array()
+            .and_then(|v| v.iter().find(|x| x["name"] == name))
+            .unwrap_or_else(|| panic!("infer reports no {name}: {inferred}"));
+        let (lo, hi) = (r["q05"].as_f64().unwrap(), r["q95"].as_f64().unwrap());
+        let truth = value(name);
+        assert!(
+            (lo..=hi).contains(&truth),
+            "{name}: simulated {truth} outside the 90 % interval [{lo}, {hi}]"
+        );
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -138,6 +169,9 @@ fn bad_parameters_are_named_and_nothing_is_written() {
         ("r2_scale=-0.5", "r2_scale = -0.5 must be > 0"),
         ("hr=0", "hr = 0 must be > 0"),
         ("k3=-1e6", "gives Eh/r0"),
+        // Stiff beyond any artery: before, k1 = 1e308 never finished.
+        ("k1=1e308", "more than 100 m/s"),
+        ("k3=4294967296", "more than 100 m/s"),
     ] {
         let out = temp("bad");
         let o = cardiotwin(&[

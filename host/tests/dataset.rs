@@ -417,3 +417,58 @@ fn impossible_counts_are_refused_before_any_planning() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn a_manifest_whose_counts_do_not_add_up_is_refused_by_info() {
+    // Before: a hand-edited count gave "644/600 simulations" and exit 0.
+    let dir = scratch("counts");
+    assert!(generate(&dir, &["--n", "250"]).status.success());
+    let manifest = dir.join("manifest.json");
+    let original = std::fs::read_to_string(&manifest).unwrap();
+    let info = || {
+        Command::new(bin())
+            .args(["dataset", "info"])
+            .arg(&dir)
+            .output()
+            .unwrap()
+    };
+    let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut m: serde_json::Value = serde_json::from_str(&original).unwrap();
+        f(&mut m);
+        std::fs::write(&manifest, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    };
+    type Edit<'a> = &'a dyn Fn(&mut serde_json::Value);
+    let cases: [(&str, Edit); 5] = [
+        ("lists simulations 100..244", &|m| {
+            m["shards"][1]["count"] = 144.into();
+            m["shards"][1]["ok"] = 144.into();
+        }),
+        ("do not add up to its 100 simulations", &|m| {
+            m["shards"][0]["ok"] = 99.into()
+        }),
+        ("is listed twice", &|m| {
+            let s = m["shards"][0].clone();
+            m["shards"].as_array_mut().unwrap().push(s);
+        }),
+        ("is beyond the 3 shards", &|m| {
+            m["shards"][2]["index"] = 7.into()
+        }),
+        ("holds 50 simulations", &|m| {
+            // Consistent manifest, arrays of another size: n 300 makes shard 2 hold 100.
+            m["n"] = 300.into();
+            m["shards"][2]["count"] = 100.into();
+            let ok = m["shards"][2]["ok"].as_u64().unwrap();
+            m["shards"][2]["ok"] = (ok + 50).into();
+        }),
+    ];
+    for (says, f) in cases {
+        edit(f);
+        let o = info();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{says}: {err}");
+        assert!(err.contains(says), "expected '{says}' in: {err}");
+    }
+    std::fs::write(&manifest, &original).unwrap();
+    assert!(info().status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -14,7 +14,7 @@ use serde::Serialize;
 #[derive(clap::Args, Debug, Clone)]
 pub struct ClosedLoopBenchArgs {
     /// Prior samples to compare (sample 0 is replaced by the baseline).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::arg_limits::bench_simulations())]
     pub samples: u64,
     /// Prior seed.
     #[arg(long, default_value_t = 2026)]
@@ -26,7 +26,7 @@ pub struct ClosedLoopBenchArgs {
     #[arg(long, default_value = "fast")]
     pub candidate: String,
     /// Worker threads.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// Instead of `--reference`: the candidate preset itself run for exactly this many
     /// cycles with no convergence test, no coarse start and no cycle replication (a long

@@ -87,7 +87,35 @@ pub enum ThetaError {
         /// The artery with that radius.
         artery: String,
     },
+    /// The wall law is so stiff somewhere that no artery could be that stiff, and the
+    /// CFL time step would shrink without bound (`k1 = 1e308` never finished).
+    #[error(
+        "wall law k1 = {k1}, k2 = {k2}, k3 = {k3} gives a wave speed of {c0_m_s:.4e} m/s at r0 = {r0} cm (artery '{artery}'), more than {MAX_WAVE_SPEED_M_S} m/s (the prior's stiffest wall gives 19 m/s)"
+    )]
+    WaveSpeed {
+        /// k1, dyn/cm².
+        k1: f64,
+        /// k2, 1/cm.
+        k2: f64,
+        /// k3, dyn/cm².
+        k3: f64,
+        /// The largest c0 = sqrt(2/3 · Eh/r0 / ρ) over the tree's radii, m/s.
+        c0_m_s: f64,
+        /// The radius where it is largest, cm.
+        r0: f64,
+        /// The artery with that radius.
+        artery: String,
+    },
 }
+
+/// Blood density, g/cm³.
+pub const BLOOD_DENSITY_G_CM3: f64 = 1.06;
+
+/// Highest wave speed c0 a parameter set may give anywhere in the tree, m/s: five times
+/// the prior's stiffest wall (k1 + k3 at its maxima, 19 m/s) and above any measured
+/// arterial pulse wave velocity; beyond it the explicit solver's step would shrink
+/// in proportion with nothing physiological to show for it.
+pub const MAX_WAVE_SPEED_M_S: f64 = 100.0;
 
 impl Theta {
     /// Parameter names in prior order.
@@ -145,6 +173,23 @@ impl Theta {
                 k2: self.k2,
                 k3: self.k3,
                 stiffness: stiffness(a.radius),
+                r0: a.radius,
+                artery: a.name.clone(),
+            });
+        }
+        // The tube law's c0² = (2/3)(Eh/r0)/ρ, largest where the wall is stiffest.
+        let c0_m_s = |r0: f64| (2.0 / 3.0 * stiffness(r0) / BLOOD_DENSITY_G_CM3).sqrt() / 100.0;
+        if let Some(a) = tree
+            .arteries()
+            .iter()
+            .max_by(|a, b| stiffness(a.radius).total_cmp(&stiffness(b.radius)))
+            && (c0_m_s(a.radius).is_nan() || c0_m_s(a.radius) > MAX_WAVE_SPEED_M_S)
+        {
+            return Err(ThetaError::WaveSpeed {
+                k1: self.k1,
+                k2: self.k2,
+                k3: self.k3,
+                c0_m_s: c0_m_s(a.radius),
                 r0: a.radius,
                 artery: a.name.clone(),
             });
@@ -276,8 +321,8 @@ impl ClosedLoop {
         let heart = Circulation0d::new_coupled(heart_params).context("0D circulation")?;
         let (p_sup, p_inf) = heart.venous_outlet_pressures();
         let blood = Blood {
-            rho: 1.06,
-            mu: 1.06 * NU_CM2_S,
+            rho: BLOOD_DENSITY_G_CM3,
+            mu: BLOOD_DENSITY_G_CM3 * NU_CM2_S,
         };
         let settings = NetworkSettings {
             wall: WallLaw {

@@ -28,10 +28,10 @@ pub struct RobustnessArgs {
     #[arg(long, default_value = "quick")]
     pub preset: String,
     /// Seeded prior samples (indices `first .. first + samples` of `seed`).
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = crate::arg_limits::bench_simulations())]
     pub samples: u64,
     /// First prior sample index.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = crate::arg_limits::bench_simulations())]
     pub first: u64,
     /// Prior seed.
     #[arg(long, default_value_t = 0)]
@@ -40,12 +40,12 @@ pub struct RobustnessArgs {
     #[arg(long)]
     pub no_corners: bool,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// Paired sensitivities over this many prior samples (0 = none): each at c_scale 0.5
     /// and 2 (pulse pressures must fall, the PPG amplitude rise), plus the baseline, the
     /// baseline with LV Ees 0.5 (PCWP up, EF down) and with HR 150 (CO ratio).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = crate::arg_limits::bench_simulations())]
     pub pairs: u64,
     /// Print the whole report as JSON instead of the tables.
     #[arg(long)]

@@ -73,7 +73,7 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// This job's part of a job array, K/M (0-based K): shards i with i % M == K.
     #[arg(long, value_parser = parse_job, default_value = "0/1")]
@@ -82,7 +82,7 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 256)]
     pub shard_size: u64,
     /// Seconds between log lines when stderr is not a terminal.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = crate::arg_limits::log_seconds)]
     pub log_every: f64,
     /// Print the summary as JSON.
     #[arg(long)]

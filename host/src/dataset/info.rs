@@ -99,6 +99,18 @@ pub fn info(dir: &Path) -> Result<DatasetInfo> {
     for s in &m.shards {
         let bio = read_array(dir, s, "biomarkers")?.to_f64();
         let status = read_array(dir, s, "status")?.to_f64();
+        // The arrays must hold what the manifest says they hold, as `train` requires.
+        let ok_rows = status.iter().filter(|&&v| v == 0.0).count() as u64;
+        if status.len() as u64 != s.count || bio.len() != status.len() * nb || ok_rows != s.ok {
+            bail!(
+                "{}: shard {} holds {} simulations ({ok_rows} ok) in its arrays, but the manifest lists {} ({} ok)",
+                dir.display(),
+                s.index,
+                status.len(),
+                s.count,
+                s.ok
+            );
+        }
         for (row, st) in status.iter().enumerate() {
             if *st == 0.0 {
                 for (c, col) in cols.iter_mut().enumerate() {

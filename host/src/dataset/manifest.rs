@@ -253,7 +253,81 @@ impl Manifest {
                 m.format_version
             );
         }
+        m.check_consistent()
+            .with_context(|| format!("{} does not add up", path.display()))?;
         Ok(Some(m))
+    }
+
+    /// Checks that the shard list describes this dataset: the job is a part of an
+    /// array, `n` within what one dataset holds, and every shard listed once, this
+    /// job's, at its place, with the size its place has and its successes and failures
+    /// adding up to that size. (Without it a hand-edited manifest could claim 644 of
+    /// 600 simulations.)
+    pub fn check_consistent(&self) -> Result<()> {
+        use super::generate::{MAX_SHARDS, MAX_SIMULATIONS};
+        if self.shard_size == 0 {
+            bail!("shard_size is 0");
+        }
+        if self.n > MAX_SIMULATIONS || self.total_shards() > MAX_SHARDS {
+            bail!(
+                "n = {} in shards of {} is beyond what one dataset holds ({MAX_SIMULATIONS} simulations, {MAX_SHARDS} shards)",
+                self.n,
+                self.shard_size
+            );
+        }
+        if self.job.count == 0 || self.job.index >= self.job.count {
+            bail!(
+                "job {}/{} is not a part of an array (need 0 <= index < count)",
+                self.job.index,
+                self.job.count
+            );
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for s in &self.shards {
+            if s.index >= self.total_shards() {
+                bail!(
+                    "shard {} is beyond the {} shards of n = {} in shards of {}",
+                    s.index,
+                    self.total_shards(),
+                    self.n,
+                    self.shard_size
+                );
+            }
+            if s.index % self.job.count != self.job.index {
+                bail!(
+                    "shard {} belongs to job {} of {}, not to this directory's job {}",
+                    s.index,
+                    s.index % self.job.count,
+                    self.job.count,
+                    self.job.index
+                );
+            }
+            if !seen.insert(s.index) {
+                bail!("shard {} is listed twice", s.index);
+            }
+            let (first, count) = self.shard_range(s.index);
+            if s.first != first || s.count != count {
+                bail!(
+                    "shard {} lists simulations {}..{}, but its place in n = {} (shards of {}) is {first}..{}",
+                    s.index,
+                    s.first,
+                    s.first.saturating_add(s.count),
+                    self.n,
+                    self.shard_size,
+                    first + count
+                );
+            }
+            let failed: u64 = s.failed_by_kind.values().sum();
+            if s.ok.checked_add(failed) != Some(s.count) {
+                bail!(
+                    "shard {}: {} ok and {failed} failed do not add up to its {} simulations",
+                    s.index,
+                    s.ok,
+                    s.count
+                );
+            }
+        }
+        Ok(())
     }
 
     /// Writes `dir/manifest.json` atomically (temporary file, fsync, rename, fsync dir).
@@ -269,15 +343,22 @@ impl Manifest {
 pub fn atomic_write(dir: &Path, name: &str, bytes: &[u8]) -> Result<()> {
     let tmp = dir.join(format!(".tmp-{name}"));
     let path = dir.join(name);
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    f.write_all(bytes)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    f.sync_all()
-        .with_context(|| format!("cannot sync {}", tmp.display()))?;
-    drop(f);
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        f.sync_all()
+            .with_context(|| format!("cannot sync {}", tmp.display()))?;
+        drop(f);
+        std::fs::rename(&tmp, &path)
+            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    })();
+    if written.is_err() {
+        // A failed write leaves nothing behind: the old file, if any, stays as it was.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written?;
     if let Ok(d) = std::fs::File::open(dir) {
         let _ = d.sync_all();
     }

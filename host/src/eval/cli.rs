@@ -13,7 +13,7 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub run: PathBuf,
     /// Posterior draws per test case.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::arg_limits::draws())]
     pub samples: usize,
     /// Sampling seed.
     #[arg(long, default_value_t = 0)]

@@ -551,8 +551,9 @@ fn progress_bar(len: u64, show: bool) -> indicatif::ProgressBar {
 /// Evaluates every trained model of `run`, writes the per-model and summary files
 /// into `out`, and returns everything for the figures and the report.
 pub fn evaluate_run(run: &Path, out: &Path, opts: &EvalOptions) -> Result<RunEvaluation> {
-    if opts.samples < 2 {
-        bail!("--samples must be at least 2");
+    let max = crate::arg_limits::MAX_DRAWS;
+    if !(2..=max).contains(&(opts.samples as u64)) {
+        bail!("--samples must be 2 to {max}, got {}", opts.samples);
     }
     let info = read_run_info(run)?;
     let dataset = run_dataset(run, &info, opts.dataset.as_deref())?;

@@ -42,14 +42,14 @@ pub struct ExportArgs {
     #[arg(long, default_value_t = 0)]
     pub calibration_seed: u64,
     /// Posterior draws per test case in the fidelity check.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = crate::arg_limits::draws())]
     pub samples: usize,
     /// Sampling seed of the fidelity check.
     #[arg(long, default_value_t = 0)]
     pub sample_seed: u64,
     /// Sampling seeds the fidelity table averages over (`--sample-seed`, +1, …; each a
     /// common-random-number pair of the f32 and the quantised posterior).
-    #[arg(long, default_value_t = fidelity::DEFAULT_SEEDS)]
+    #[arg(long, default_value_t = fidelity::DEFAULT_SEEDS, value_parser = crate::arg_limits::fidelity_seeds())]
     pub fidelity_seeds: usize,
     /// Use only the first N test cases in the fidelity check (quick looks; the card
     /// says so).
@@ -401,11 +401,21 @@ pub fn stored_weight_bytes(model: &cardiotwin_firmware::Model<'_>) -> usize {
 /// and returns the model card (the caller writes it; [`run`] does).
 pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let started = Instant::now();
-    if opts.samples < 2 {
-        bail!("--samples must be at least 2");
+    use crate::arg_limits::{MAX_DRAWS, MAX_FIDELITY_SEEDS};
+    if !(2..=MAX_DRAWS).contains(&(opts.samples as u64)) {
+        bail!("--samples must be 2 to {MAX_DRAWS}, got {}", opts.samples);
     }
-    if opts.fidelity_seeds == 0 {
-        bail!("--fidelity-seeds must be at least 1");
+    if !(1..=MAX_FIDELITY_SEEDS).contains(&(opts.fidelity_seeds as u64)) {
+        bail!(
+            "--fidelity-seeds must be 1 to {MAX_FIDELITY_SEEDS}, got {}",
+            opts.fidelity_seeds
+        );
+    }
+    if !(0.0..=1.0).contains(&opts.context_balance) {
+        bail!(
+            "--context-balance must be in 0..=1 (0: orthonormal A, 1: unit-variance projection), got {}",
+            opts.context_balance
+        );
     }
     let run = &opts.run;
     let info = read_run_info(run)?;

@@ -36,7 +36,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "paper")]
     pub config: String,
     /// Training seeds per combination (seed k = train.seed + k).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::arg_limits::seeds())]
     pub seeds: u64,
     /// Override of `train.max_epochs`.
     #[arg(long)]
@@ -53,7 +53,7 @@ pub struct TrainArgs {
     pub quiet: bool,
     /// Models trained at once (default: one per core; each job gets an equal share of
     /// the threads).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
 }
 

@@ -74,7 +74,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads of the dataset generation (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// Override: simulations.
     #[arg(long)]
@@ -88,10 +88,10 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub device_epochs: Option<usize>,
     /// Override: seeds per combination.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::seeds())]
     pub seeds: Option<u64>,
     /// Override: posterior draws per test case.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::arg_limits::draws())]
     pub samples: Option<usize>,
     /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
     #[arg(long)]
@@ -173,6 +173,9 @@ impl Plan {
             p.n = n;
         }
         if let Some(e) = args.epochs {
+            if e == 0 {
+                bail!("--epochs must be at least 1");
+            }
             // One cap for every combination unless --device-epochs says otherwise.
             p.max_epochs = Some(e);
             p.device_epochs = None;
@@ -199,8 +202,15 @@ impl Plan {
             p.sim = s.clone();
         }
         p.combos = args.combos.clone();
-        if p.seeds == 0 || p.n < 10 {
-            bail!("reproduce needs at least one seed and 10 simulations");
+        if p.seeds == 0 {
+            bail!("reproduce needs at least one seed (--seeds)");
+        }
+        let max_n = crate::dataset::generate::MAX_SIMULATIONS;
+        if !(10..=max_n).contains(&p.n) {
+            bail!(
+                "reproduce --n must be 10 to {max_n} simulations, got {}",
+                p.n
+            );
         }
         if p.export_from_run
             && !Combo::parse_list(&p.combos)?

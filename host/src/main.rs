@@ -32,6 +32,10 @@ enum Command {
     /// Evaluate every model of a training run on its held-out test set: coverage,
     /// MACE, R², interval widths, SBC, TARP, contraction; figures and report.md.
     Evaluate(cardiotwin::eval::cli::EvaluateArgs),
+    /// Ridge regression on the shared crate's pulse features (heart period, amplitudes,
+    /// upstroke, harmonics) over a run's own windows and split, beside the posterior's
+    /// R²: is a weak cell the signal's information or the estimator?
+    Baseline(cardiotwin::eval::cli::BaselineArgs),
     /// The whole pipeline in one resumable command: dataset → training (7 combinations)
     /// → evaluation → report.
     Reproduce(cardiotwin::reproduce::ReproduceArgs),
@@ -70,6 +74,7 @@ fn main() -> std::process::ExitCode {
         Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
         Command::Train(args) => cardiotwin::npe::cli::run(&args),
         Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),
+        Command::Baseline(args) => cardiotwin::eval::cli::run_baseline(&args),
         Command::Reproduce(args) => cardiotwin::reproduce::run(&args),
         Command::ExportModel(args) => cardiotwin::export::cli::run(&args),
         Command::Infer(args) => cardiotwin::infer_cmd::run(&args),

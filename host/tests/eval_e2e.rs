@@ -170,6 +170,50 @@ fn evaluate_a_toy_run() {
     assert_ne!(split["val"], split["test"]);
     let report = std::fs::read_to_string(ev_val.join("report.md")).expect("report");
     assert!(report.contains("**Validation set**"), "{report}");
+
+    // The regression baseline on the same run: all seven combinations, the toy's heart
+    // rate read off the pulse features, and the posterior's R² taken from `ev`.
+    let b: serde_json::Value = serde_json::from_str(&run(&[
+        "baseline",
+        "--run",
+        &s(&runp),
+        "--eval",
+        &s(&ev),
+        "--json",
+    ]))
+    .expect("baseline --json prints JSON");
+    let combos = b["combos"].as_array().expect("combos");
+    assert_eq!(combos.len(), 7);
+    let cell = |combo: &str, key: &str| {
+        combos
+            .iter()
+            .find(|c| c["combo"] == combo)
+            .and_then(|c| c["cells"].as_array())
+            .and_then(|cs| cs.iter().find(|x| x["biomarker"] == key))
+            .cloned()
+            .unwrap_or_else(|| panic!("no {combo}/{key} in {b}"))
+    };
+    // (Measured: ppg, apw and all three ≥ 0.98; the toy's BCG, a flow derivative whose
+    // fundamental is weak beside its harmonics, 0.93.)
+    for (combo, at_least) in [
+        ("ppg", 0.95),
+        ("apw", 0.95),
+        ("bcg", 0.85),
+        ("ppg+apw+bcg", 0.95),
+    ] {
+        let hr = cell(combo, "hr")["ridge_r2"].as_f64().expect("R²");
+        assert!(hr > at_least, "{combo}: ridge gets HR at R² {hr}");
+        eprintln!("toy {combo}: ridge HR R² {hr:.3}");
+    }
+    assert_eq!(cell("ppg", "co")["npe_mode_r2"], m["ppg"]["co"]["r2_mean"]);
+    assert_eq!(
+        cell("ppg", "co")["npe_median_r2"],
+        m["ppg"]["co"]["r2_median_mean"]
+    );
+    assert!(
+        cell("bcg", "co")["npe_mode_r2"].is_null(),
+        "bcg was not trained"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

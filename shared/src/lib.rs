@@ -19,6 +19,7 @@ pub mod checks;
 pub mod config;
 pub mod digest;
 pub mod error;
+pub mod features;
 pub mod golden;
 pub mod pipeline;
 pub mod quantize;

@@ -128,3 +128,43 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `cardiotwin baseline`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BaselineArgs {
+    /// Training run directory (its dataset, split and evaluation offset are used).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// An evaluation of the same run (`cardiotwin evaluate --out DIR`): its posterior
+    /// R² of the mode and median go beside the baseline's.
+    #[arg(long)]
+    pub eval: Option<PathBuf>,
+    /// Dataset directory, if it moved since training.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `cardiotwin baseline`.
+pub fn run_baseline(args: &BaselineArgs) -> Result<()> {
+    let r = super::baseline::regression_baseline(
+        &args.run,
+        args.eval.as_deref(),
+        args.dataset.as_deref(),
+    )?;
+    let json = serde_json::to_string_pretty(&r)? + "\n";
+    if let Some(path) = &args.out {
+        crate::dataset::manifest::atomic_write_path(path, json.as_bytes())?;
+    }
+    if args.json {
+        print!("{json}");
+    } else {
+        print!("{}", super::baseline::table(&r));
+    }
+    Ok(())
+}

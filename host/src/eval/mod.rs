@@ -19,8 +19,10 @@
 //! - [`evaluate`]: one model and a whole run; summaries over seeds.
 //! - [`figures`]: the PNG figures.
 //! - [`report`]: `report.md` and the paper's numbers ([`report::PaperResults`]).
-//! - [`cli`]: `cardiotwin evaluate`.
+//! - [`baseline`]: ridge regression on pulse features beside the posterior (`cardiotwin baseline`).
+//! - [`cli`]: `cardiotwin evaluate` and `cardiotwin baseline`.
 
+pub mod baseline;
 pub mod cli;
 pub mod evaluate;
 pub mod figures;

@@ -1,4 +1,4 @@
-//! The `.ctm` container and payload (DESIGN.md, "File formats").
+//! The `.ctm` container and payload (`docs/design.md`, "File formats").
 //!
 //! Container, little-endian: `b"CTM1"` magic, `u16` format version, `u32` payload
 //! length, `u32` CRC32 (IEEE) of the payload, then the postcard payload

@@ -1,7 +1,7 @@
 //! cardiotwin host library: everything the `cardiotwin` binary does, as modules that
 //! tests and benchmarks can call directly.
 //!
-//! Module map (see `../shared/DESIGN.md` beside the repository):
+//! Module map (see `docs/design.md`):
 //! - [`signal_io`]: reading raw signal files (CSV, raw little-endian f32, .npy) at their own rates.
 //! - [`sim`]: the 1D arterial network solver (openBF-format networks, Boileau 2015 benchmark).
 //! - [`preprocess_cmd`]: the `cardiotwin preprocess` command on top of the shared crate.

@@ -36,6 +36,10 @@ enum Command {
     /// upstroke, harmonics) over a run's own windows and split, beside the posterior's
     /// R²: is a weak cell the signal's information or the estimator?
     Baseline(cardiotwin::eval::cli::BaselineArgs),
+    /// R² and MACE per biomarker against the number of training simulations (nested
+    /// subsets, one fixed test set): one resumable run per size, a table and a figure.
+    #[command(name = "learning-curve")]
+    LearningCurve(cardiotwin::eval::cli::LearningCurveArgs),
     /// The whole pipeline in one resumable command: dataset → training (7 combinations)
     /// → evaluation → report.
     Reproduce(cardiotwin::reproduce::ReproduceArgs),
@@ -75,6 +79,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => cardiotwin::npe::cli::run(&args),
         Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),
         Command::Baseline(args) => cardiotwin::eval::cli::run_baseline(&args),
+        Command::LearningCurve(args) => cardiotwin::eval::cli::run_learning_curve(&args),
         Command::Reproduce(args) => cardiotwin::reproduce::run(&args),
         Command::ExportModel(args) => cardiotwin::export::cli::run(&args),
         Command::Infer(args) => cardiotwin::infer_cmd::run(&args),

@@ -369,3 +369,98 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     assert_eq!(card["config"], "device");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
+    let dir = tmp("curve");
+    let ds = dir.join("ds");
+    let out = dir.join("curve");
+    let s = |p: &Path| p.display().to_string();
+    run(&[
+        "dataset",
+        "generate",
+        "--preset",
+        "toy",
+        "--n",
+        "300",
+        "--seed",
+        "5",
+        "--out",
+        &s(&ds),
+    ]);
+    let curve: serde_json::Value = serde_json::from_str(&run(&[
+        "learning-curve",
+        "--dataset",
+        &s(&ds),
+        "--sizes",
+        "60,120",
+        "--combos",
+        "ppg",
+        "--max-epochs",
+        "2",
+        "--samples",
+        "30",
+        "--out",
+        &s(&out),
+        "--quiet",
+        "--json",
+    ]))
+    .expect("--json prints the curve");
+    assert_eq!(curve["n_train"]["60"], 60);
+    assert_eq!(curve["n_train"]["120"], 120);
+    for n in ["60", "120"] {
+        let hr = &curve["points"][n]["ppg"]["hr"];
+        assert!(
+            hr["r2_mode"].is_number() && hr["mace"].is_number(),
+            "{curve}"
+        );
+    }
+    // Nested training sets, one validation and one test set.
+    let small = read_json(&out.join("n60/split.json"));
+    let large = read_json(&out.join("n120/split.json"));
+    let set = |v: &serde_json::Value| -> std::collections::BTreeSet<u64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_u64().unwrap())
+            .collect()
+    };
+    assert!(set(&small["train"]).is_subset(&set(&large["train"])));
+    assert_eq!(small["test"], large["test"]);
+    assert_eq!(small["val"], large["val"]);
+    let per = read_json(&out.join("n60/eval/ppg/seed0/metrics.json"));
+    assert_eq!(per["test_index"], small["test"]);
+    for f in [
+        "learning_curve.json",
+        "learning_curve.md",
+        "learning_curve.png",
+    ] {
+        assert!(
+            std::fs::metadata(out.join(f))
+                .map(|m| m.len() > 100)
+                .unwrap_or(false),
+            "{f}"
+        );
+    }
+    // Resumable: a second call trains nothing new and gives the same curve.
+    let again: serde_json::Value = serde_json::from_str(&run(&[
+        "learning-curve",
+        "--dataset",
+        &s(&ds),
+        "--sizes",
+        "60,120",
+        "--combos",
+        "ppg",
+        "--max-epochs",
+        "2",
+        "--samples",
+        "30",
+        "--out",
+        &s(&out),
+        "--quiet",
+        "--json",
+    ]))
+    .expect("JSON");
+    assert_eq!(again, curve);
+    let _ = std::fs::remove_dir_all(&dir);
+}

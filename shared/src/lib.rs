@@ -1,6 +1,6 @@
 //! Signal preprocessing shared by training (host) and inference (wearable).
 //!
-//! The contract (`DESIGN.md`, "Preprocessing contract"): a raw signal at any integer
+//! The contract (`docs/design.md`, "Preprocessing contract"): a raw signal at any integer
 //! rate in [`MIN_RATE_HZ`]..=[`MAX_RATE_HZ`] → anti-aliased rational resampling to
 //! [`MODEL_RATE_HZ`] ([`resample`]) → per-signal band limiting with causal biquads
 //! ([`biquad`]) → a window of [`WINDOW_LEN`] samples at a given offset → baseline removal

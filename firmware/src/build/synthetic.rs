@@ -38,7 +38,7 @@ pub struct SyntheticSpec {
 }
 
 impl SyntheticSpec {
-    /// The `device` preset's shapes (DESIGN.md CNN, context 48, 5 × MADE [64, 64],
+    /// The `device` preset's shapes (`docs/design.md` CNN, context 48, 5 × MADE [64, 64],
     /// 13 biomarkers, 3 signals).
     pub fn device() -> Self {
         Self {

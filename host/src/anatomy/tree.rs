@@ -45,7 +45,7 @@ pub struct Artery {
     pub region: BodyRegion,
 }
 
-/// Olufsen's wall law constants (DESIGN.md prior): Eh/r0 = k1·exp(k2·r0) + k3.
+/// Olufsen's wall law constants (`docs/design.md` Prior): Eh/r0 = k1·exp(k2·r0) + k3.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WallLaw {
     /// k1, g·s⁻²·cm⁻¹.
@@ -57,7 +57,7 @@ pub struct WallLaw {
 }
 
 impl WallLaw {
-    /// Olufsen 2000's values (the `--baseline` of DESIGN.md).
+    /// Olufsen 2000's values (the `--baseline` of `docs/design.md`, Baseline).
     pub const OLUFSEN: WallLaw = WallLaw {
         k1: 2e7,
         k2: -22.53,

@@ -1,4 +1,4 @@
-//! Per-cycle hemodynamic summaries (DESIGN.md Biomarkers definitions, boundary units).
+//! Per-cycle hemodynamic summaries (`docs/design.md` Biomarkers definitions, boundary units).
 //!
 //! A cycle is [k·RR, (k+1)·RR): it starts at the onset of ventricular contraction, so the
 //! LV maximum (EDV) and minimum (ESV) fall inside one cycle. Means are time-weighted

@@ -38,5 +38,5 @@ pub use loop0d::{ArterialSide, Circulation0d, Pressures, StateIndex};
 pub use metrics::{CycleRecorder, CycleSummary};
 pub use params::CirculationParams;
 
-/// 1 mmHg in dyn/cm² (the project's conversion, DESIGN.md Units).
+/// 1 mmHg in dyn/cm² (the project's conversion, `docs/design.md` Units).
 pub const MMHG: f64 = 1333.22;

@@ -393,7 +393,7 @@ pub struct CirculationParams {
     pub initial: InitialParams,
 }
 
-/// Baseline heart rate of DESIGN.md (`--baseline`).
+/// Baseline heart rate of `docs/design.md` (Baseline, `--baseline`).
 pub const BASELINE_HR_BPM: f64 = 75.0;
 
 fn parse<T: for<'de> Deserialize<'de>>(text: &str, file: &str) -> CircResult<T> {

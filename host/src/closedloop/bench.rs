@@ -54,7 +54,7 @@ pub struct SampleComparison {
     /// tenths of a mmHg, where the relative error says little).
     pub biomarker_abs_error: Vec<f64>,
     /// RMS(Δ) / range(reference) per channel; the PPG's mean is removed from both
-    /// first (DESIGN.md: the PPG is a relative volume, and the preprocessing removes
+    /// first (`docs/design.md` Signals: the PPG is a relative volume, and the preprocessing removes
     /// its level).
     pub signal_nrms: Vec<f64>,
     /// The PPG's NRMS with its level kept (for comparison with earlier runs).

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// Arguments of `cardiotwin simulate`.
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
-    /// DESIGN.md's baseline parameters (hr 75, Olufsen's wall law, nominal LV Ees).
+    /// The baseline parameters of `docs/design.md` (hr 75, Olufsen's wall law, nominal LV Ees).
     #[arg(long, conflicts_with_all = ["theta", "prior_sample"])]
     pub baseline: bool,
     /// Parameters hr,k1,k2,k3,lv_ees,r2_scale,c_scale (prior order and units).

@@ -28,7 +28,7 @@ pub const PPG_TERMINAL: &str = "R. ulnar II";
 /// the aortic foot-to-foot pulse wave velocity.
 pub const AORTIC_BIFURCATION_VESSEL: &str = "Abdominal aorta V";
 
-/// The 7 sampled parameters (DESIGN.md prior order).
+/// The 7 sampled parameters (`docs/design.md` Prior order).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Theta {
     /// Heart rate, bpm.
@@ -216,7 +216,7 @@ impl Theta {
         }
     }
 
-    /// DESIGN.md's `--baseline`: hr 75, Olufsen's wall law, the heart set's nominal LV
+    /// `docs/design.md`'s `--baseline`: hr 75, Olufsen's wall law, the heart set's nominal LV
     /// Ees, both scales 1.
     pub fn baseline() -> Self {
         let p = CirculationParams::baseline();

@@ -1,4 +1,4 @@
-//! Simulation presets (DESIGN.md): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
+//! Simulation presets (`docs/design.md`): `paper` = fixed dt 1e-5 s, dx 0.1 cm, 30 cycles, then
 //! record 10.24 s; `fast` = CFL-adaptive dt (Courant 0.9) on a grid graded by wave
 //! speed (the stiffest vessel at dx 0.6 cm, softer ones finer), stop when the
 //! APW and LV volume change by less than 0.05 mmHg / 0.05 mL RMS and the PPG by less

@@ -40,7 +40,7 @@ pub struct ClosedLoopRun {
     /// own and the terminal Windkessels' ([`ClosedLoop::compliance_split`]; NaN when
     /// the MAP is outside a tube law).
     pub compliance_ml_mmhg: (f64, f64),
-    /// The 13 biomarkers (DESIGN.md order and units).
+    /// The 13 biomarkers (`docs/design.md` Biomarkers order and units).
     pub biomarkers: [f64; 13],
     /// Cycles run before recording (with a coarse start, its cycles included).
     pub cycles: usize,

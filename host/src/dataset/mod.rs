@@ -1,4 +1,4 @@
-//! Simulation datasets (`../shared/DESIGN.md`, File formats): a directory with
+//! Simulation datasets (`docs/design.md`, File formats): a directory with
 //! `manifest.json` and shards of `.npy` arrays that NumPy and the trainer both read.
 //!
 //! - [`prior`]: the uniform prior, sampled from (seed, index).

@@ -1,4 +1,4 @@
-//! The prior of DESIGN.md (paper Table 1): seven independent uniforms, sampled
+//! The prior of `docs/design.md` (Prior; paper Table 1): seven independent uniforms, sampled
 //! deterministically from (seed, sample index) so any subset of a dataset can be
 //! regenerated on its own and shards of a job array never overlap.
 
@@ -28,7 +28,7 @@ pub struct Prior {
 pub const N_PARAMS: usize = 7;
 
 impl Prior {
-    /// DESIGN.md's prior: hr, k1, k2, k3, lv_ees, r2_scale, c_scale.
+    /// The prior of `docs/design.md` (Prior): hr, k1, k2, k3, lv_ees, r2_scale, c_scale.
     pub fn paper() -> Self {
         let d = |name: &str, unit: &str, low: f64, high: f64| PriorDim {
             name: name.into(),

@@ -1,5 +1,5 @@
 //! What a dataset is made of: a simulator that maps the 7 prior parameters to the 5
-//! recorded signal channels (250 Hz, 10.24 s) and the 13 biomarkers of DESIGN.md.
+//! recorded signal channels (250 Hz, 10.24 s) and the 13 biomarkers of `docs/design.md`.
 
 use std::f64::consts::PI;
 

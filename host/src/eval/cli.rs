@@ -168,3 +168,73 @@ pub fn run_baseline(args: &BaselineArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `cardiotwin learning-curve`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearningCurveArgs {
+    /// Dataset directory.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Training sizes (simulations), ascending, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "500,1000,2000,5000,9000")]
+    pub sizes: Vec<usize>,
+    /// Combinations.
+    #[arg(long, default_value = "ppg,bcg,ppg+apw+bcg")]
+    pub combos: String,
+    /// Training configuration (`device`, `paper`, … or a TOML file).
+    #[arg(long, default_value = "device")]
+    pub config: String,
+    /// Override of `train.max_epochs`.
+    #[arg(long)]
+    pub max_epochs: Option<usize>,
+    /// Training seeds per combination.
+    #[arg(long, default_value_t = 1, value_parser = crate::arg_limits::seeds())]
+    pub seeds: u64,
+    /// Posterior draws per test case.
+    #[arg(long, default_value_t = 300, value_parser = crate::arg_limits::draws())]
+    pub samples: usize,
+    /// Models trained at once (default: one per core).
+    #[arg(long, value_parser = crate::arg_limits::jobs())]
+    pub jobs: Option<usize>,
+    /// Output directory (one run per size, the table and the figure).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the curve as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `cardiotwin learning-curve`.
+pub fn run_learning_curve(args: &LearningCurveArgs) -> Result<()> {
+    let mut config = crate::npe::NpeConfig::resolve(&args.config)?;
+    if let Some(e) = args.max_epochs {
+        config.train.max_epochs = e;
+    }
+    let curve = super::learning_curve::learning_curve(&super::learning_curve::CurveOptions {
+        dataset: args.dataset.clone(),
+        config,
+        sizes: args.sizes.clone(),
+        combos: crate::npe::Combo::parse_list(&args.combos)?,
+        seeds: args.seeds,
+        jobs: args.jobs.unwrap_or_else(crate::npe::cli::default_jobs),
+        eval: EvalOptions {
+            samples: args.samples,
+            progress: !args.quiet,
+            ..EvalOptions::default()
+        },
+        out: args.out.clone(),
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&curve)?);
+    } else {
+        print!("{}", super::learning_curve::markdown(&curve));
+        println!(
+            "\nfigure: {}",
+            args.out.join("learning_curve.png").display()
+        );
+    }
+    Ok(())
+}

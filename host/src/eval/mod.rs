@@ -20,12 +20,14 @@
 //! - [`figures`]: the PNG figures.
 //! - [`report`]: `report.md` and the paper's numbers ([`report::PaperResults`]).
 //! - [`baseline`]: ridge regression on pulse features beside the posterior (`cardiotwin baseline`).
-//! - [`cli`]: `cardiotwin evaluate` and `cardiotwin baseline`.
+//! - [`learning_curve`]: R² and MACE against the number of training simulations.
+//! - [`cli`]: `cardiotwin evaluate`, `baseline` and `learning-curve`.
 
 pub mod baseline;
 pub mod cli;
 pub mod evaluate;
 pub mod figures;
+pub mod learning_curve;
 pub mod metrics;
 pub mod report;
 

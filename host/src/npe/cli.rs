@@ -213,10 +213,22 @@ pub fn train_run(
         }
         s
     } else {
-        let s = Split::make(dataset, &cfg.data)?;
+        let mut s = Split::make(dataset, &cfg.data)?;
+        if let Some(n) = cfg.data.train_limit {
+            s = s.with_train_limit(n, cfg.data.split_seed);
+        }
         s.write(&split_path)?;
         s
     };
+    if let Some(n) = cfg.data.train_limit
+        && split.train.len() > n
+    {
+        bail!(
+            "{}: split holds {} training records, more than data.train_limit = {n}; use a new run directory",
+            split_path.display(),
+            split.train.len()
+        );
+    }
     let kinds: Vec<SignalKind> = SignalKind::ALL
         .into_iter()
         .filter(|k| combos.iter().any(|c| c.signals().contains(k)))

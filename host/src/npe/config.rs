@@ -116,7 +116,7 @@ impl<'de> Deserialize<'de> for Combo {
     }
 }
 
-/// Per-signal CNN (paper §II.G; DESIGN.md): kernel-3, unpadded convolutions with ReLU,
+/// Per-signal CNN (paper §II.G; `docs/design.md`): kernel-3, unpadded convolutions with ReLU,
 /// a max-pool after `pool_after` convolutions, features flattened channel-major.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -472,6 +472,11 @@ pub struct DataConfig {
     pub log_mode: LogMode,
     /// Biomarker keys for `log_mode = "list"`.
     pub log_list: Vec<String>,
+    /// Train on only this many of the split's training records: the first N of one
+    /// shuffle seeded by `split_seed`, so smaller sizes are subsets of larger ones
+    /// (a learning curve); validation and test records stay the same. `None`: all.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub train_limit: Option<usize>,
 }
 
 impl Default for DataConfig {
@@ -483,6 +488,7 @@ impl Default for DataConfig {
             eval_offset: None,
             log_mode: LogMode::Auto,
             log_list: Vec::new(),
+            train_limit: None,
         }
     }
 }
@@ -599,6 +605,9 @@ impl NpeConfig {
         }
         if t.max_epochs == 0 || t.checkpoint_every == 0 {
             bail!("train: max_epochs and checkpoint_every must be positive");
+        }
+        if self.data.train_limit == Some(0) {
+            bail!("data.train_limit must be at least 1 (or absent for every training record)");
         }
         if !(0.0..1.0).contains(&t.plateau.factor) {
             bail!("train.plateau: factor must be in [0, 1)");

@@ -156,6 +156,20 @@ impl Split {
         })
     }
 
+    /// The first `n` training records of one shuffle seeded by `seed` (sorted), so that
+    /// smaller limits give subsets of larger ones; validation and test unchanged.
+    /// Applying it to a split it already limited leaves that split as it is.
+    pub fn with_train_limit(mut self, n: usize, seed: u64) -> Split {
+        if self.train.len() > n {
+            let mut order = self.train.clone();
+            Rng::derived(&[seed, 0x7124_1e55]).shuffle(&mut order);
+            order.truncate(n);
+            order.sort_unstable();
+            self.train = order;
+        }
+        self
+    }
+
     /// Failed simulations in one subset.
     pub fn failed_in(&self, subset: &str) -> u64 {
         self.failed

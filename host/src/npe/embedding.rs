@@ -1,4 +1,4 @@
-//! Per-signal 1D CNN feature extractor (paper §II.G; DESIGN.md Inference):
+//! Per-signal 1D CNN feature extractor (paper §II.G; `docs/design.md` Inference):
 //! conv1d(1→40,k3,s2) → conv(40→40,k3,s2) → conv(40→40,k3,s2) → maxpool(k3) →
 //! conv(40→20,k3) → conv(20→10,k3), ReLU after every convolution, no padding.
 //! Each signal has its own CNN; the flattened features (channel-major, `[c][t]`) are

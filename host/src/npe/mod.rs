@@ -1,4 +1,4 @@
-//! Neural posterior estimation (paper §II.F–G; `../shared/DESIGN.md` Inference) with
+//! Neural posterior estimation (paper §II.F–G; `docs/design.md` Inference) with
 //! burn: a 1D CNN per signal, a masked autoregressive flow over the 13 standardised
 //! biomarkers, trained by −log q(θ|x) for each signal combination.
 //!

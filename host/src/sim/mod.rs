@@ -1,4 +1,4 @@
-//! 1D arterial network solver (paper §II.A; `../shared/DESIGN.md`, Simulator).
+//! 1D arterial network solver (paper §II.A; `docs/design.md`, Simulator).
 //!
 //! openBF-like layout, one file per concern:
 //! - [`vessel`]: state (A, Q) per vessel, tube laws, friction, taper, the Lax–Wendroff kernel;

@@ -1,0 +1,280 @@
+//! `cardiotwin learning-curve` (issue #23, item 2): R² and MACE per biomarker against
+//! the number of training simulations, on one fixed test set.
+//!
+//! ```text
+//! OUT/
+//!   n<N>/               cardiotwin train with data.train_limit = N (resumable)
+//!   n<N>/eval/          cardiotwin evaluate of that run (test split)
+//!   learning_curve.json size → combo → biomarker → {r2_mode, r2_median, mace}
+//!   learning_curve.md   the table
+//!   learning_curve.png  R² of the mode against N, one panel per combination
+//! ```
+//!
+//! Every size uses the same split (same seed, same validation and test records); the
+//! training records of size N are the first N of one seeded shuffle of the split's
+//! training list, so the sizes are nested (500 ⊂ 1000 ⊂ …). It answers whether more
+//! simulations would help: a curve still rising at the largest size is data-limited, a
+//! flat one is limited by the estimator or by what the signal holds.
+
+use super::evaluate::{EvalOptions, evaluate_run};
+use crate::npe::cli::{RunModels, train_run};
+use crate::npe::{Combo, NpeConfig};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One cell of the curve.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct CurvePoint {
+    /// R² of the posterior mode (the paper's Table 3).
+    pub r2_mode: Option<f64>,
+    /// R² of the posterior median.
+    pub r2_median: Option<f64>,
+    /// Mean absolute calibration error.
+    pub mace: Option<f64>,
+}
+
+/// The whole curve: per training size, combination, biomarker.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LearningCurve {
+    /// Dataset.
+    pub dataset: String,
+    /// Training configuration.
+    pub config: String,
+    /// Training records actually used, per size asked for.
+    pub n_train: BTreeMap<usize, usize>,
+    /// size → combo → biomarker → point.
+    pub points: BTreeMap<usize, BTreeMap<String, BTreeMap<String, CurvePoint>>>,
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct CurveOptions {
+    /// Dataset directory.
+    pub dataset: PathBuf,
+    /// Training configuration (its `data.train_limit` is set per size).
+    pub config: NpeConfig,
+    /// Training sizes, ascending.
+    pub sizes: Vec<usize>,
+    /// Combinations.
+    pub combos: Vec<Combo>,
+    /// Seeds per combination.
+    pub seeds: u64,
+    /// Models trained at once.
+    pub jobs: usize,
+    /// Evaluation settings (test split).
+    pub eval: EvalOptions,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+fn read_points(eval: &Path) -> Result<BTreeMap<String, BTreeMap<String, CurvePoint>>> {
+    let path = eval.join("metrics.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let j: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not an evaluation's metrics.json", path.display()))?;
+    let mut out = BTreeMap::new();
+    for (combo, bios) in j.as_object().into_iter().flatten() {
+        for (b, m) in bios.as_object().into_iter().flatten() {
+            out.entry(combo.clone())
+                .or_insert_with(BTreeMap::new)
+                .insert(
+                    b.clone(),
+                    CurvePoint {
+                        r2_mode: m["r2_mean"].as_f64(),
+                        r2_median: m["r2_median_mean"].as_f64(),
+                        mace: m["mace_mean"].as_f64(),
+                    },
+                );
+        }
+    }
+    Ok(out)
+}
+
+/// Trains and evaluates every size (resumable: each stage skips what is done).
+pub fn learning_curve(opts: &CurveOptions) -> Result<LearningCurve> {
+    if opts.sizes.is_empty() {
+        bail!("--sizes: give at least one training size");
+    }
+    if opts.sizes.windows(2).any(|w| w[0] >= w[1]) || opts.sizes[0] == 0 {
+        bail!(
+            "--sizes must be positive and ascending, got {:?}",
+            opts.sizes
+        );
+    }
+    let mut curve = LearningCurve {
+        dataset: opts.dataset.display().to_string(),
+        config: opts.config.name.clone(),
+        n_train: BTreeMap::new(),
+        points: BTreeMap::new(),
+    };
+    let no_caps = BTreeMap::new();
+    for &n in &opts.sizes {
+        let mut cfg = opts.config.clone();
+        cfg.data.train_limit = Some(n);
+        cfg.validate()?;
+        let run = opts.out.join(format!("n{n}"));
+        eprintln!(
+            "learning-curve: {n} training simulations → {}",
+            run.display()
+        );
+        train_run(
+            &opts.dataset,
+            &RunModels {
+                combos: &opts.combos,
+                seeds: opts.seeds,
+                combo_epochs: &no_caps,
+            },
+            &cfg,
+            &run,
+            opts.eval.progress,
+            opts.jobs,
+        )
+        .with_context(|| format!("training at {n} simulations"))?;
+        let info = super::evaluate::read_run_info(&run)?;
+        let eval = run.join("eval");
+        std::fs::create_dir_all(&eval)
+            .with_context(|| format!("cannot create {}", eval.display()))?;
+        evaluate_run(&run, &eval, &opts.eval)
+            .with_context(|| format!("evaluating the run at {n} simulations"))?;
+        curve.n_train.insert(n, info.n_train);
+        curve.points.insert(n, read_points(&eval)?);
+    }
+    let json = serde_json::to_string_pretty(&curve)? + "\n";
+    crate::dataset::manifest::atomic_write_path(
+        &opts.out.join("learning_curve.json"),
+        json.as_bytes(),
+    )?;
+    crate::dataset::manifest::atomic_write_path(
+        &opts.out.join("learning_curve.md"),
+        markdown(&curve).as_bytes(),
+    )?;
+    figure(&curve, &opts.out.join("learning_curve.png"))?;
+    Ok(curve)
+}
+
+/// The curve as Markdown: one table per combination, biomarkers by row, sizes by
+/// column, each cell `mode R² / median R² / MACE`.
+pub fn markdown(c: &LearningCurve) -> String {
+    let sizes: Vec<usize> = c.points.keys().copied().collect();
+    let combos: Vec<String> = c
+        .points
+        .values()
+        .flat_map(|m| m.keys().cloned())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let f = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |x| format!("{x:.p$}"));
+    let mut s = format!(
+        "# Learning curve\n\n{} (`{}` configuration); the same validation and test records at every size. Cell: R² of the mode / R² of the median / MACE.\n",
+        c.dataset, c.config
+    );
+    for combo in &combos {
+        s.push_str(&format!("\n## {combo}\n\n| biomarker |"));
+        for n in &sizes {
+            s.push_str(&format!(" {} |", c.n_train.get(n).copied().unwrap_or(*n)));
+        }
+        s.push_str("\n|---|");
+        s.push_str(&"---|".repeat(sizes.len()));
+        s.push('\n');
+        let keys: Vec<String> = c
+            .points
+            .values()
+            .filter_map(|m| m.get(combo))
+            .flat_map(|b| b.keys().cloned())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        for key in &keys {
+            s.push_str(&format!("| {key} |"));
+            for n in &sizes {
+                let p = c.points[n].get(combo).and_then(|b| b.get(key));
+                s.push_str(&format!(
+                    " {} / {} / {} |",
+                    f(p.and_then(|p| p.r2_mode), 2),
+                    f(p.and_then(|p| p.r2_median), 2),
+                    f(p.and_then(|p| p.mace), 3)
+                ));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// R² of the mode against training size (log axis), one panel per combination, one
+/// line per biomarker.
+fn figure(c: &LearningCurve, path: &Path) -> Result<()> {
+    use plotters::prelude::*;
+    crate::dataset::plot::register_font()?;
+    let combos: Vec<String> = c
+        .points
+        .values()
+        .flat_map(|m| m.keys().cloned())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let sizes: Vec<usize> = c.points.keys().copied().collect();
+    let (lo, hi) = (sizes[0] as f64, *sizes.last().unwrap_or(&sizes[0]) as f64);
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo * 0.5, lo * 2.0)
+    };
+    let panels = combos.len().max(1);
+    let root = BitMapBackend::new(path, (420 * panels as u32, 420)).into_drawing_area();
+    root.fill(&WHITE)?;
+    for (area, combo) in root.split_evenly((1, panels)).iter().zip(&combos) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(combo, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d((lo..hi).log_scale(), -0.5f64..1.0)?;
+        chart
+            .configure_mesh()
+            .x_desc("training simulations")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_desc("R² (mode)")
+            .draw()?;
+        let keys: Vec<String> = c
+            .points
+            .values()
+            .filter_map(|m| m.get(combo))
+            .flat_map(|b| b.keys().cloned())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        for (i, key) in keys.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let pts: Vec<(f64, f64)> = sizes
+                .iter()
+                .filter_map(|n| {
+                    let r = c.points[n].get(combo)?.get(key)?.r2_mode?;
+                    Some((*n as f64, r.max(-0.5)))
+                })
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))?
+                .label(super::display_name(key))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 15, y)], color.stroke_width(2))
+                });
+            chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font(("sans-serif", 11))
+            .background_style(WHITE.mix(0.8))
+            .draw()?;
+    }
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

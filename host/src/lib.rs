@@ -33,5 +33,7 @@ pub mod preprocess_cmd;
 /// `cardiotwin reproduce`: dataset → training → evaluation → report in one resumable
 /// command.
 pub mod reproduce;
+/// The contract every layer shares (failure kinds, status classes).
+pub mod schema;
 pub mod signal_io;
 pub mod sim;

@@ -13,9 +13,10 @@ use super::model::Theta;
 use super::physiology::{Check, Target, check_prior};
 use super::preset::Preset;
 use super::run::simulate;
+use super::simulator::failure_kind;
 use crate::dataset::prior::Prior;
 use crate::dataset::simulator::biomarker;
-use crate::sim::SimError;
+use crate::schema::FailureKind;
 use anyhow::Result;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -76,7 +77,7 @@ pub struct Outcome {
     pub label: String,
     /// Parameters (prior order).
     pub theta: [f64; 7],
-    /// `ok`, or the failure kind (see [`failure_kind`]).
+    /// `ok`, or the failure kind's name ([`FailureKind::name`], from [`failure_kind`]).
     pub kind: String,
     /// The error message (empty when ok).
     pub message: String,
@@ -203,40 +204,6 @@ pub struct RobustnessReport {
     pub outcomes: Vec<Outcome>,
 }
 
-/// Kind of a failed simulation, from its typed error: `not-periodic`, `non-finite`,
-/// `junction`, `boundary`, `inlet-coupling`, `initial-state`, `cfl`, `circulation`,
-/// `non-physiological`, `parameters`, `panic`, `other`.
-pub fn failure_kind(e: &anyhow::Error) -> &'static str {
-    for cause in e.chain() {
-        if let Some(s) = cause.downcast_ref::<SimError>() {
-            return match s {
-                SimError::Junction { .. } => "junction",
-                SimError::Boundary { .. } => "boundary",
-                SimError::Coupling { .. } => "inlet-coupling",
-                SimError::NonFinite { .. }
-                | SimError::NonPositiveArea { .. }
-                | SimError::Exploding { .. } => "non-finite",
-                SimError::Network(_) => "initial-state",
-                SimError::Cfl { .. } => "cfl",
-                _ => "other",
-            };
-        }
-        if cause
-            .downcast_ref::<crate::circulation::CirculationError>()
-            .is_some()
-        {
-            return "circulation";
-        }
-        if cause.is::<super::run::NonPhysiological>() {
-            return "non-physiological";
-        }
-        if cause.is::<super::model::ThetaError>() {
-            return "parameters";
-        }
-    }
-    "other"
-}
-
 fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
     let t0 = std::time::Instant::now();
     let th = theta.to_array();
@@ -249,13 +216,13 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
                 .cloned()
                 .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_default();
-            ("panic".to_string(), m, 0)
+            (FailureKind::Panic.name().to_string(), m, 0)
         }
-        Ok(Err(e)) => (failure_kind(&e).to_string(), format!("{e:#}"), 0),
+        Ok(Err(e)) => (failure_kind(&e).name().to_string(), format!("{e:#}"), 0),
         Ok(Ok(run)) => {
             if !run.converged {
                 (
-                    "not-periodic".to_string(),
+                    FailureKind::NotPeriodic.name().to_string(),
                     run.not_periodic_message(),
                     run.cycles,
                 )
@@ -263,7 +230,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
                 && run.signals.iter().all(|v| v.is_finite()))
             {
                 (
-                    "non-finite".to_string(),
+                    FailureKind::NonFinite.name().to_string(),
                     "non-finite biomarkers or signals".to_string(),
                     run.cycles,
                 )

@@ -7,6 +7,41 @@ use super::run::simulate;
 use crate::anatomy::tree::{REFERENCE_PRESSURE_DYN_CM2, TERMINAL_RESISTANCE_MMHG_S_ML};
 use crate::circulation::params::CirculationParams;
 use crate::dataset::simulator::{Failure, Simulation, Simulator};
+use crate::schema::FailureKind;
+use crate::sim::SimError;
+
+/// The kind of a failed closed-loop simulation, from its typed error (the first cause
+/// in its chain that is one of the simulator's error types).
+pub fn failure_kind(e: &anyhow::Error) -> FailureKind {
+    for cause in e.chain() {
+        if let Some(s) = cause.downcast_ref::<SimError>() {
+            return match s {
+                SimError::Junction { .. } => FailureKind::Junction,
+                SimError::Boundary { .. } => FailureKind::Boundary,
+                SimError::Coupling { .. } => FailureKind::InletCoupling,
+                SimError::NonFinite { .. }
+                | SimError::NonPositiveArea { .. }
+                | SimError::Exploding { .. } => FailureKind::NonFinite,
+                SimError::Network(_) => FailureKind::InitialState,
+                SimError::Cfl { .. } => FailureKind::Cfl,
+                _ => FailureKind::Other,
+            };
+        }
+        if cause
+            .downcast_ref::<crate::circulation::CirculationError>()
+            .is_some()
+        {
+            return FailureKind::Circulation;
+        }
+        if cause.is::<NonPhysiological>() {
+            return FailureKind::NonPhysiological;
+        }
+        if cause.is::<ThetaError>() {
+            return FailureKind::Parameters;
+        }
+    }
+    FailureKind::Other
+}
 
 /// Closed-loop 0D-1D simulation with a preset.
 #[derive(Debug, Clone, Copy)]
@@ -41,23 +76,16 @@ impl Simulator for ClosedLoopSimulator {
 
     fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure> {
         let th = Theta::from_slice(theta).map_err(|e| Failure {
-            kind: "other".into(),
+            kind: FailureKind::Parameters,
             message: e.to_string(),
         })?;
         let run = simulate(&th, &self.preset, |_, _| {}).map_err(|e| Failure {
-            kind: if e.chain().any(|c| c.is::<NonPhysiological>()) {
-                "non_physiological"
-            } else if e.chain().any(|c| c.is::<ThetaError>()) {
-                "other"
-            } else {
-                "numerical"
-            }
-            .into(),
+            kind: failure_kind(&e),
             message: format!("{e:#}"),
         })?;
         if !run.converged {
             return Err(Failure {
-                kind: "numerical".into(),
+                kind: FailureKind::NotPeriodic,
                 message: run.not_periodic_message(),
             });
         }
@@ -92,6 +120,52 @@ mod tests {
         assert_eq!(
             v("paper"),
             format!("closed-loop-0d1d 3 (paper, dx 0.1 cm; {model})")
+        );
+    }
+
+    #[test]
+    fn failures_are_named_by_their_typed_cause_and_stored_by_class() {
+        let wrapped = |e: anyhow::Error| e.context("closed loop").context("simulation 7");
+        let cfl = SimError::Cfl {
+            vessel: "aorta".into(),
+            time: 0.1,
+            dt: 1e-4,
+            limit: 5e-5,
+        };
+        let nonphys = NonPhysiological {
+            biomarker: "lv_ef",
+            value: 120.0,
+            unit: "%",
+            bounds: "(0, 100] %",
+        };
+        for (e, kind, status) in [
+            (wrapped(cfl.into()), FailureKind::Cfl, 1),
+            (wrapped(nonphys.into()), FailureKind::NonPhysiological, 2),
+            (
+                wrapped(anyhow::anyhow!("something else")),
+                FailureKind::Other,
+                5,
+            ),
+        ] {
+            assert_eq!(failure_kind(&e), kind, "{e:#}");
+            assert_eq!(kind.status_code(), status);
+        }
+        // Through the dataset interface: impossible or miscounted parameters.
+        let sim = ClosedLoopSimulator {
+            preset: Preset::named("quick").unwrap(),
+        };
+        assert_eq!(
+            sim.simulate(&[1.0]).unwrap_err().kind,
+            FailureKind::Parameters
+        );
+        let f = sim
+            .simulate(&[75.0, 3.25e6, -10.0, 3.25e5, -1.0, 1.0, 1.0])
+            .unwrap_err();
+        assert_eq!(f.kind, FailureKind::Parameters);
+        assert!(
+            f.message.contains("lv_ees = -1 must be > 0"),
+            "{}",
+            f.message
         );
     }
 }

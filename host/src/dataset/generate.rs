@@ -71,7 +71,7 @@ fn simulate_one(sim: &dyn Simulator, prior: &Prior, seed: u64, index: u64) -> Re
             Ok(Ok(s)) => check_output(&s).map(|_| s),
             Ok(Err(f)) => Err(f),
             Err(p) => Err(Failure {
-                kind: "panic".into(),
+                kind: crate::schema::FailureKind::Panic,
                 message: p
                     .downcast_ref::<&str>()
                     .map(|s| s.to_string())

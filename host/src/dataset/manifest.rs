@@ -104,22 +104,10 @@ pub struct Manifest {
 
 /// Status codes of `status.npy` (0 = ok).
 pub fn status_codes() -> BTreeMap<String, i32> {
-    [
-        ("ok", 0),
-        ("numerical", 1),
-        ("non_physiological", 2),
-        ("non_finite", 3),
-        ("panic", 4),
-        ("other", 5),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect()
-}
-
-/// The status code for a failure kind.
-pub fn status_of(kind: &str) -> i32 {
-    status_codes().get(kind).copied().unwrap_or(5)
+    crate::schema::STATUS_CLASSES
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
 }
 
 impl Manifest {

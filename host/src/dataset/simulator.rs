@@ -45,8 +45,9 @@ pub struct Simulation {
 /// Why a simulation produced no usable record (kept in the dataset with its status).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Failure {
-    /// Short machine-readable kind (e.g. `numerical`, `non_physiological`, `panic`).
-    pub kind: String,
+    /// Why (stored by name in the shard's error file and the manifest's counts, and
+    /// by status class in `status.npy`).
+    pub kind: crate::schema::FailureKind,
     /// Human-readable detail.
     pub message: String,
 }
@@ -64,7 +65,7 @@ pub trait Simulator: Sync {
 pub fn check_output(sim: &Simulation) -> Result<(), Failure> {
     if sim.signals.len() != CHANNELS.len() * SIGNAL_SAMPLES {
         return Err(Failure {
-            kind: "bad_shape".into(),
+            kind: crate::schema::FailureKind::Other,
             message: format!(
                 "simulator returned {} signal values, expected {}",
                 sim.signals.len(),
@@ -74,7 +75,7 @@ pub fn check_output(sim: &Simulation) -> Result<(), Failure> {
     }
     if let Some(i) = sim.signals.iter().position(|v| !v.is_finite()) {
         return Err(Failure {
-            kind: "non_finite".into(),
+            kind: crate::schema::FailureKind::NonFinite,
             message: format!(
                 "channel {} sample {} is not finite",
                 CHANNELS[i / SIGNAL_SAMPLES],
@@ -84,7 +85,7 @@ pub fn check_output(sim: &Simulation) -> Result<(), Failure> {
     }
     if let Some(k) = sim.biomarkers.iter().position(|v| !v.is_finite()) {
         return Err(Failure {
-            kind: "non_finite".into(),
+            kind: crate::schema::FailureKind::NonFinite,
             message: format!("biomarker {} is not finite", BIOMARKERS[k].0),
         });
     }
@@ -112,14 +113,14 @@ impl Simulator for ToyCirculation {
             &[a, b, c, d, e, f, g] => [a, b, c, d, e, f, g],
             _ => {
                 return Err(Failure {
-                    kind: "bad_input".into(),
+                    kind: crate::schema::FailureKind::Parameters,
                     message: format!("expected 7 parameters, got {}", theta.len()),
                 });
             }
         };
         if hr > 145.0 && cs < 0.6 {
             return Err(Failure {
-                kind: "non_physiological".into(),
+                kind: crate::schema::FailureKind::NonPhysiological,
                 message: format!(
                     "toy model: hr {hr:.1} bpm with c_scale {cs:.3} (designed failure region)"
                 ),
@@ -249,7 +250,10 @@ mod tests {
         let e = s
             .simulate(&[148.0, 2e6, -10.0, 2e5, 2.0, 1.0, 0.55])
             .unwrap_err();
-        assert_eq!(e.kind, "non_physiological");
-        assert_eq!(s.simulate(&[1.0]).unwrap_err().kind, "bad_input");
+        assert_eq!(e.kind, crate::schema::FailureKind::NonPhysiological);
+        assert_eq!(
+            s.simulate(&[1.0]).unwrap_err().kind,
+            crate::schema::FailureKind::Parameters
+        );
     }
 }

@@ -1,7 +1,7 @@
 //! Shard files: `shard-NNNNN-{params,biomarkers,signals,status}.npy` and
 //! `shard-NNNNN-errors.json`, written atomically and listed in the manifest.
 
-use super::manifest::{FileEntry, ShardEntry, atomic_write, sha256_hex, status_of};
+use super::manifest::{FileEntry, ShardEntry, atomic_write, sha256_hex};
 use super::npy::{self, Dtype};
 use super::simulator::{BIOMARKERS, CHANNELS, Failure, SIGNAL_SAMPLES, Simulation};
 use anyhow::{Context, Result, bail};
@@ -71,11 +71,11 @@ pub fn write_shard(dir: &Path, shard: u64, records: &[Record]) -> Result<ShardEn
                     f32::NAN,
                     CHANNELS.len() * SIGNAL_SAMPLES,
                 ));
-                status.push(status_of(&f.kind));
-                *failed_by_kind.entry(f.kind.clone()).or_insert(0) += 1;
+                status.push(f.kind.status_code());
+                *failed_by_kind.entry(f.kind.name().to_string()).or_insert(0) += 1;
                 errors.push(ErrorEntry {
                     index: r.index,
-                    kind: f.kind.clone(),
+                    kind: f.kind.name().to_string(),
                     message: f.message.clone(),
                 });
             }

@@ -1,0 +1,145 @@
+//! The contract every layer shares, with no imports from the rest of the crate (so the
+//! simulator, the dataset layer, the benchmarks and the toy model take it from one
+//! place; issue #25 moves θ, channels and biomarkers here next).
+//!
+//! Today: why a simulation produced no record ([`FailureKind`]), and the dataset's
+//! status classes ([`STATUS_CLASSES`], the codes of `status.npy`).
+
+use serde::{Deserialize, Serialize};
+
+/// The status classes of a dataset's `status.npy`, `(name, code)`; 0 is a usable
+/// record. A manifest carries this table, so readers never hard-code it.
+pub const STATUS_CLASSES: [(&str, i32); 6] = [
+    ("ok", 0),
+    ("numerical", 1),
+    ("non_physiological", 2),
+    ("non_finite", 3),
+    ("panic", 4),
+    ("other", 5),
+];
+
+/// Why a simulation produced no usable record: one name per cause, used alike by the
+/// simulators, the dataset's error files and manifest, and `bench robustness`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureKind {
+    /// No periodic state within the preset's cycle limit.
+    NotPeriodic,
+    /// A 1D junction's pressure/flow solve failed.
+    Junction,
+    /// A 1D boundary (inlet table, Windkessel) could not be evaluated.
+    Boundary,
+    /// The heart–aorta coupling did not converge.
+    InletCoupling,
+    /// The network's initial state could not be built.
+    InitialState,
+    /// The CFL time step collapsed.
+    Cfl,
+    /// The 0D circulation failed (solver or state).
+    Circulation,
+    /// A state, signal or biomarker became NaN or infinite.
+    NonFinite,
+    /// A result outside any circulation's bounds (EF outside 0–100 %, …).
+    NonPhysiological,
+    /// Parameters that no circulation can have, or of the wrong count.
+    Parameters,
+    /// The simulator panicked (caught; the record is kept as failed).
+    Panic,
+    /// Anything else (the message says what).
+    Other,
+}
+
+impl FailureKind {
+    /// Every kind.
+    pub const ALL: [FailureKind; 12] = [
+        FailureKind::NotPeriodic,
+        FailureKind::Junction,
+        FailureKind::Boundary,
+        FailureKind::InletCoupling,
+        FailureKind::InitialState,
+        FailureKind::Cfl,
+        FailureKind::Circulation,
+        FailureKind::NonFinite,
+        FailureKind::NonPhysiological,
+        FailureKind::Parameters,
+        FailureKind::Panic,
+        FailureKind::Other,
+    ];
+
+    /// The kind's name, as serde writes it (`not_periodic`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureKind::NotPeriodic => "not_periodic",
+            FailureKind::Junction => "junction",
+            FailureKind::Boundary => "boundary",
+            FailureKind::InletCoupling => "inlet_coupling",
+            FailureKind::InitialState => "initial_state",
+            FailureKind::Cfl => "cfl",
+            FailureKind::Circulation => "circulation",
+            FailureKind::NonFinite => "non_finite",
+            FailureKind::NonPhysiological => "non_physiological",
+            FailureKind::Parameters => "parameters",
+            FailureKind::Panic => "panic",
+            FailureKind::Other => "other",
+        }
+    }
+
+    /// The status class it is stored under in `status.npy` (a name of
+    /// [`STATUS_CLASSES`]): the solver's failures are `numerical`.
+    pub fn status_class(self) -> &'static str {
+        match self {
+            FailureKind::NotPeriodic
+            | FailureKind::Junction
+            | FailureKind::Boundary
+            | FailureKind::InletCoupling
+            | FailureKind::InitialState
+            | FailureKind::Cfl
+            | FailureKind::Circulation => "numerical",
+            FailureKind::NonFinite => "non_finite",
+            FailureKind::NonPhysiological => "non_physiological",
+            FailureKind::Panic => "panic",
+            FailureKind::Parameters | FailureKind::Other => "other",
+        }
+    }
+
+    /// Its code in `status.npy`.
+    pub fn status_code(self) -> i32 {
+        let class = self.status_class();
+        STATUS_CLASSES
+            .iter()
+            .find(|(n, _)| *n == class)
+            .map_or(5, |(_, c)| *c)
+    }
+}
+
+impl std::fmt::Display for FailureKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_serde_names_and_every_kind_has_a_status_class() {
+        for k in FailureKind::ALL {
+            assert_eq!(
+                serde_json::to_string(&k).unwrap(),
+                format!("\"{}\"", k.name())
+            );
+            let code = k.status_code();
+            assert!(
+                STATUS_CLASSES
+                    .iter()
+                    .any(|(n, c)| *c == code && *n == k.status_class()),
+                "{k}"
+            );
+            assert_ne!(code, 0, "{k} must not read as ok");
+        }
+        assert_eq!(FailureKind::NotPeriodic.status_code(), 1);
+        assert_eq!(FailureKind::NonFinite.status_code(), 3);
+        assert_eq!(FailureKind::Parameters.status_code(), 5);
+    }
+}

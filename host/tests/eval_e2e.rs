@@ -29,6 +29,14 @@ fn run(args: &[&str]) -> String {
     stdout
 }
 
+/// `cardiotwin dataset generate --preset toy` of `n` records with prior seed `seed`.
+fn toy_dataset(out: &Path, n: u64, seed: u64) {
+    let (n, seed, out) = (n.to_string(), seed.to_string(), out.display().to_string());
+    run(&[
+        "dataset", "generate", "--preset", "toy", "--n", &n, "--seed", &seed, "--out", &out,
+    ]);
+}
+
 fn read_json(p: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
@@ -41,18 +49,7 @@ fn evaluate_a_toy_run() {
     let runp = dir.join("run");
     let ev = dir.join("eval");
     let s = |p: &Path| p.display().to_string();
-    run(&[
-        "dataset",
-        "generate",
-        "--preset",
-        "toy",
-        "--n",
-        "300",
-        "--seed",
-        "3",
-        "--out",
-        &s(&ds),
-    ]);
+    toy_dataset(&ds, 300, 3);
     run(&[
         "train",
         "--dataset",
@@ -376,22 +373,12 @@ fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
     let ds = dir.join("ds");
     let out = dir.join("curve");
     let s = |p: &Path| p.display().to_string();
-    run(&[
-        "dataset",
-        "generate",
-        "--preset",
-        "toy",
-        "--n",
-        "300",
-        "--seed",
-        "5",
-        "--out",
-        &s(&ds),
-    ]);
-    let curve: serde_json::Value = serde_json::from_str(&run(&[
+    toy_dataset(&ds, 300, 5);
+    let (ds_arg, out_arg) = (s(&ds), s(&out));
+    let args = [
         "learning-curve",
         "--dataset",
-        &s(&ds),
+        &ds_arg,
         "--sizes",
         "60,120",
         "--combos",
@@ -401,11 +388,12 @@ fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
         "--samples",
         "30",
         "--out",
-        &s(&out),
+        &out_arg,
         "--quiet",
         "--json",
-    ]))
-    .expect("--json prints the curve");
+    ];
+    let curve: serde_json::Value =
+        serde_json::from_str(&run(&args)).expect("--json prints the curve");
     assert_eq!(curve["n_train"]["60"], 60);
     assert_eq!(curve["n_train"]["120"], 120);
     for n in ["60", "120"] {
@@ -443,24 +431,7 @@ fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
         );
     }
     // Resumable: a second call trains nothing new and gives the same curve.
-    let again: serde_json::Value = serde_json::from_str(&run(&[
-        "learning-curve",
-        "--dataset",
-        &s(&ds),
-        "--sizes",
-        "60,120",
-        "--combos",
-        "ppg",
-        "--max-epochs",
-        "2",
-        "--samples",
-        "30",
-        "--out",
-        &s(&out),
-        "--quiet",
-        "--json",
-    ]))
-    .expect("JSON");
+    let again: serde_json::Value = serde_json::from_str(&run(&args)).expect("JSON");
     assert_eq!(again, curve);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -48,6 +48,34 @@ pub struct LearningCurve {
     pub points: BTreeMap<usize, BTreeMap<String, BTreeMap<String, CurvePoint>>>,
 }
 
+impl LearningCurve {
+    /// Training sizes, ascending.
+    pub fn sizes(&self) -> Vec<usize> {
+        self.points.keys().copied().collect()
+    }
+
+    /// Every combination at any size, sorted.
+    pub fn combos(&self) -> Vec<String> {
+        let set: std::collections::BTreeSet<String> = self
+            .points
+            .values()
+            .flat_map(|m| m.keys().cloned())
+            .collect();
+        set.into_iter().collect()
+    }
+
+    /// Every biomarker of `combo` at any size, sorted.
+    pub fn biomarkers(&self, combo: &str) -> Vec<String> {
+        let set: std::collections::BTreeSet<String> = self
+            .points
+            .values()
+            .filter_map(|m| m.get(combo))
+            .flat_map(|b| b.keys().cloned())
+            .collect();
+        set.into_iter().collect()
+    }
+}
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct CurveOptions {
@@ -158,14 +186,8 @@ pub fn learning_curve(opts: &CurveOptions) -> Result<LearningCurve> {
 /// The curve as Markdown: one table per combination, biomarkers by row, sizes by
 /// column, each cell `mode R² / median R² / MACE`.
 pub fn markdown(c: &LearningCurve) -> String {
-    let sizes: Vec<usize> = c.points.keys().copied().collect();
-    let combos: Vec<String> = c
-        .points
-        .values()
-        .flat_map(|m| m.keys().cloned())
-        .collect::<std::collections::BTreeSet<_>>()
-        .into_iter()
-        .collect();
+    let sizes = c.sizes();
+    let combos = c.combos();
     let f = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |x| format!("{x:.p$}"));
     let mut s = format!(
         "# Learning curve\n\n{} (`{}` configuration); the same validation and test records at every size. Cell: R² of the mode / R² of the median / MACE.\n",
@@ -179,15 +201,7 @@ pub fn markdown(c: &LearningCurve) -> String {
         s.push_str("\n|---|");
         s.push_str(&"---|".repeat(sizes.len()));
         s.push('\n');
-        let keys: Vec<String> = c
-            .points
-            .values()
-            .filter_map(|m| m.get(combo))
-            .flat_map(|b| b.keys().cloned())
-            .collect::<std::collections::BTreeSet<_>>()
-            .into_iter()
-            .collect();
-        for key in &keys {
+        for key in &c.biomarkers(combo) {
             s.push_str(&format!("| {key} |"));
             for n in &sizes {
                 let p = c.points[n].get(combo).and_then(|b| b.get(key));
@@ -209,14 +223,11 @@ pub fn markdown(c: &LearningCurve) -> String {
 fn figure(c: &LearningCurve, path: &Path) -> Result<()> {
     use plotters::prelude::*;
     crate::dataset::plot::register_font()?;
-    let combos: Vec<String> = c
-        .points
-        .values()
-        .flat_map(|m| m.keys().cloned())
-        .collect::<std::collections::BTreeSet<_>>()
-        .into_iter()
-        .collect();
-    let sizes: Vec<usize> = c.points.keys().copied().collect();
+    let combos = c.combos();
+    let sizes = c.sizes();
+    if sizes.is_empty() {
+        bail!("learning curve without sizes");
+    }
     let (lo, hi) = (sizes[0] as f64, *sizes.last().unwrap_or(&sizes[0]) as f64);
     let (lo, hi) = if hi > lo {
         (lo, hi)
@@ -239,15 +250,7 @@ fn figure(c: &LearningCurve, path: &Path) -> Result<()> {
             .x_label_formatter(&|x| format!("{x:.0}"))
             .y_desc("R² (mode)")
             .draw()?;
-        let keys: Vec<String> = c
-            .points
-            .values()
-            .filter_map(|m| m.get(combo))
-            .flat_map(|b| b.keys().cloned())
-            .collect::<std::collections::BTreeSet<_>>()
-            .into_iter()
-            .collect();
-        for (i, key) in keys.iter().enumerate() {
+        for (i, key) in c.biomarkers(combo).iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             let pts: Vec<(f64, f64)> = sizes
                 .iter()

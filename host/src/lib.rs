@@ -33,7 +33,10 @@ pub mod preprocess_cmd;
 /// `cardiotwin reproduce`: dataset → training → evaluation → report in one resumable
 /// command.
 pub mod reproduce;
-/// The contract every layer shares (failure kinds, status classes).
+/// The contract every layer shares: θ and its prior, channels, biomarkers, the simulator
+/// trait, failure kinds.
 pub mod schema;
 pub mod signal_io;
 pub mod sim;
+/// Crash-safe writes, SHA-256, the bundled font.
+pub mod util;

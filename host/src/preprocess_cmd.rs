@@ -223,7 +223,7 @@ fn write_windows(path: &std::path::Path, reports: &[ChannelReport]) -> Result<()
         }
         text.push('\n');
     }
-    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
+    crate::util::atomic_write_path(path, text.as_bytes())
 }
 
 /// `--out` must name a file that can be (re)written: checked before any work.

@@ -1,11 +1,77 @@
-//! The contract every layer shares, with no imports from the rest of the crate (so the
-//! simulator, the dataset layer, the benchmarks and the toy model take it from one
-//! place; issue #25 moves θ, channels and biomarkers here next).
+//! The contract every layer shares, with no imports from the rest of the crate: the
+//! simulator, the dataset layer, training, evaluation, the benchmarks and the toy model
+//! take it from here, so nothing is spelled twice (`docs/design.md`).
 //!
-//! Today: why a simulation produced no record ([`FailureKind`]), and the dataset's
-//! status classes ([`STATUS_CLASSES`], the codes of `status.npy`).
+//! - the 7 parameters and their prior ([`prior`], [`THETA_NAMES`]);
+//! - the recorded signals: [`CHANNELS`], [`SIGNAL_RATE_HZ`], [`SIGNAL_SAMPLES`];
+//! - the 13 [`BIOMARKERS`];
+//! - the [`Simulator`] trait with its [`Simulation`] and [`Failure`];
+//! - why a simulation produced no record ([`FailureKind`]) and the dataset's status
+//!   classes ([`STATUS_CLASSES`], the codes of `status.npy`).
+
+pub mod prior;
 
 use serde::{Deserialize, Serialize};
+
+/// The simulator parameters θ, in prior order (`params.npy`'s columns).
+pub const THETA_NAMES: [&str; 7] = ["hr", "k1", "k2", "k3", "lv_ees", "r2_scale", "c_scale"];
+
+/// Signal channels, in the order of `signals.npy`'s second axis.
+pub const CHANNELS: [&str; 5] = ["apw", "ppg", "bcg_hf", "bcg_lat", "bcg_dv"];
+/// Units of the channels.
+pub const CHANNEL_UNITS: [&str; 5] = ["mmHg", "mL", "cm/s", "cm/s", "cm/s"];
+/// Recording rate, Hz.
+pub const SIGNAL_RATE_HZ: u32 = 250;
+/// Samples per channel (10.24 s).
+pub const SIGNAL_SAMPLES: usize = 2560;
+/// The 13 biomarkers (key, unit), in the order of `biomarkers.npy`'s columns.
+pub const BIOMARKERS: [(&str, &str); 13] = [
+    ("lv_ees", "mmHg/mL"),
+    ("co", "L/min"),
+    ("hr", "bpm"),
+    ("map", "mmHg"),
+    ("cvp", "mmHg"),
+    ("mpap", "mmHg"),
+    ("pcwp", "mmHg"),
+    ("svr", "dyn s cm^-5"),
+    ("pvr", "dyn s cm^-5"),
+    ("lv_ef", "%"),
+    ("rv_ef", "%"),
+    ("lv_edv", "mL"),
+    ("lv_esv", "mL"),
+];
+
+/// Biomarker `key` of `b` (`BIOMARKERS` order); `None` for an unknown key.
+pub fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
+    BIOMARKERS.iter().position(|(k, _)| *k == key).map(|i| b[i])
+}
+
+/// One successful simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// `CHANNELS.len() × SIGNAL_SAMPLES` values, channel-major.
+    pub signals: Vec<f32>,
+    /// The 13 biomarkers, `BIOMARKERS` order and units.
+    pub biomarkers: [f64; 13],
+}
+
+/// Why a simulation produced no usable record (kept in the dataset with its status).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    /// Why (stored by name in the shard's error file and the manifest's counts, and
+    /// by status class in `status.npy`).
+    pub kind: FailureKind,
+    /// Human-readable detail.
+    pub message: String,
+}
+
+/// A parameter → (signals, biomarkers) map.
+pub trait Simulator: Sync {
+    /// Name and version, recorded in the manifest (datasets only merge when equal).
+    fn version(&self) -> String;
+    /// Runs one simulation for `theta` (prior order).
+    fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure>;
+}
 
 /// The status classes of a dataset's `status.npy`, `(name, code)`; 0 is a usable
 /// record. A manifest carries this table, so readers never hard-code it.

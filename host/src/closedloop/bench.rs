@@ -4,8 +4,8 @@
 use super::model::Theta;
 use super::preset::Preset;
 use super::run::{ClosedLoopRun, simulate};
-use crate::dataset::prior::Prior;
-use crate::dataset::simulator::{BIOMARKERS, CHANNELS, SIGNAL_SAMPLES};
+use crate::schema::prior::Prior;
+use crate::schema::{BIOMARKERS, CHANNELS, SIGNAL_SAMPLES};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;

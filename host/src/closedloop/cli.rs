@@ -5,7 +5,7 @@ use super::haemodynamics::haemodynamics;
 use super::model::Theta;
 use super::preset::Preset;
 use super::run::{ClosedLoopRun, TRACES, simulate};
-use crate::dataset::simulator::{BIOMARKERS, CHANNELS, SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
+use crate::schema::{BIOMARKERS, CHANNELS, SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::prelude::*;
 use std::io::IsTerminal;
@@ -62,7 +62,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             let (Ok(seed), Ok(index)) = (seed, index) else {
                 bail!("--prior-sample '{spec}' is not SEED or SEED:INDEX");
             };
-            Theta::from_slice(&crate::dataset::prior::Prior::paper().sample(seed, index))?
+            Theta::from_slice(&crate::schema::prior::Prior::paper().sample(seed, index))?
         }
         (None, None) => {
             if !args.baseline && args.params.is_empty() {
@@ -79,21 +79,19 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             .trim()
             .parse()
             .with_context(|| format!("--params {k}: '{v}' is not a number"))?;
-        let slot = match k.trim() {
-            "hr" => &mut theta.hr,
-            "k1" => &mut theta.k1,
-            "k2" => &mut theta.k2,
-            "k3" => &mut theta.k3,
-            "lv_ees" => &mut theta.lv_ees,
-            "r2_scale" => &mut theta.r2_scale,
-            "c_scale" => &mut theta.c_scale,
-            other => bail!(
-                "--params: unknown key '{other}' (use hr, k1, k2, k3, lv_ees, r2_scale, c_scale)"
-            ),
+        let names = crate::schema::THETA_NAMES;
+        let Some(i) = names.iter().position(|n| *n == k.trim()) else {
+            bail!(
+                "--params: unknown key '{}' (use {})",
+                k.trim(),
+                names.join(", ")
+            );
         };
-        *slot = v;
+        let mut vals = theta.to_array();
+        vals[i] = v;
+        theta = Theta::from_slice(&vals)?;
     }
-    let prior = crate::dataset::prior::Prior::paper();
+    let prior = crate::schema::prior::Prior::paper();
     let vals = theta.to_array();
     if !vals.iter().all(|v| v.is_finite()) {
         bail!("parameters must be finite: {vals:?}");
@@ -169,7 +167,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     let csv = args.out.join("signals.csv");
     std::fs::rename(&tmp_csv, &csv).with_context(|| format!("cannot write {}", csv.display()))?;
-    crate::dataset::manifest::atomic_write_path(
+    crate::util::atomic_write_path(
         &args.out.join("biomarkers.json"),
         (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
     )?;
@@ -243,7 +241,7 @@ fn write_csv(path: &Path, r: &ClosedLoopRun) -> Result<()> {
 }
 
 fn plot(path: &Path, r: &ClosedLoopRun) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let n = SIGNAL_SAMPLES;
     let e = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
     let root = BitMapBackend::new(path, (1600, 1200)).into_drawing_area();

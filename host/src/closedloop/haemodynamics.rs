@@ -13,7 +13,7 @@
 //! 27:2588, 2006) on the aortic path itself.
 
 use super::run::ClosedLoopRun;
-use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
+use crate::schema::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES};
 use serde::Serialize;
 
 /// Aortic-valve flow (mL/s) above which the valve counts as ejecting.

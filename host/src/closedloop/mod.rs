@@ -9,7 +9,7 @@
 //! - [`physiology`]: the resting-adult acceptance ranges the prior's circulation is judged by.
 //! - [`robustness`]: every prior corner and seeded samples, failure rate by kind, the
 //!   haemodynamic spread and its acceptance table.
-//! - [`simulator`]: the dataset [`Simulator`](crate::dataset::simulator::Simulator).
+//! - [`simulator`]: the dataset [`Simulator`](crate::schema::Simulator).
 
 pub mod bench;
 pub mod cli;

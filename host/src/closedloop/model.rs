@@ -119,7 +119,7 @@ pub const MAX_WAVE_SPEED_M_S: f64 = 100.0;
 
 impl Theta {
     /// Parameter names in prior order.
-    pub const NAMES: [&'static str; 7] = ["hr", "k1", "k2", "k3", "lv_ees", "r2_scale", "c_scale"];
+    pub const NAMES: [&'static str; 7] = crate::schema::THETA_NAMES;
 
     /// The parameters in prior order.
     pub fn to_array(&self) -> [f64; 7] {

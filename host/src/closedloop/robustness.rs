@@ -14,9 +14,9 @@ use super::physiology::{Check, Target, check_prior};
 use super::preset::Preset;
 use super::run::simulate;
 use super::simulator::failure_kind;
-use crate::dataset::prior::Prior;
-use crate::dataset::simulator::biomarker;
 use crate::schema::FailureKind;
+use crate::schema::biomarker;
+use crate::schema::prior::Prior;
 use anyhow::Result;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -237,7 +237,7 @@ fn run_one(label: String, theta: Theta, preset: &Preset) -> Outcome {
             } else {
                 haemo = Some(haemodynamics(&run, theta.hr));
                 biomarkers = Some(run.biomarkers);
-                let n = crate::dataset::simulator::SIGNAL_SAMPLES;
+                let n = crate::schema::SIGNAL_SAMPLES;
                 let ppg = &run.signals[n..2 * n];
                 let (lo, hi) = ppg
                     .iter()

@@ -4,7 +4,7 @@
 use super::model::{AorticPath, ClosedLoop, Observation, Theta};
 use super::preset::Preset;
 use crate::circulation::extrapolate::{SlowMode, SlowModeExtrapolator};
-use crate::dataset::simulator::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES, biomarker};
+use crate::schema::{SIGNAL_RATE_HZ, SIGNAL_SAMPLES, biomarker};
 use anyhow::Result;
 use serde::Serialize;
 
@@ -349,7 +349,7 @@ pub struct NonPhysiological {
 
 /// Checks the biomarkers against the bounds of any circulation ([`NonPhysiological`]).
 pub fn check_physiological(b: &[f64; 13]) -> Result<(), NonPhysiological> {
-    use crate::dataset::simulator::BIOMARKERS;
+    use crate::schema::BIOMARKERS;
     for (i, (key, unit)) in BIOMARKERS.iter().enumerate() {
         let v = b[i];
         let bounds = match *key {

@@ -6,8 +6,8 @@ use super::run::NonPhysiological;
 use super::run::simulate;
 use crate::anatomy::tree::{REFERENCE_PRESSURE_DYN_CM2, TERMINAL_RESISTANCE_MMHG_S_ML};
 use crate::circulation::params::CirculationParams;
-use crate::dataset::simulator::{Failure, Simulation, Simulator};
 use crate::schema::FailureKind;
+use crate::schema::{Failure, Simulation, Simulator};
 use crate::sim::SimError;
 
 /// The kind of a failed closed-loop simulation, from its typed error (the first cause

@@ -18,7 +18,7 @@ pub mod manifest;
 pub mod merge;
 pub mod npy;
 pub mod plot;
-pub mod prior;
+pub use crate::schema::prior;
 pub mod sensitivity;
 pub mod simulator;
 pub mod store;

@@ -6,22 +6,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use plotters::prelude::*;
 use std::path::Path;
 
-/// DejaVu Sans (Bitstream Vera licence, `host/assets/fonts/LICENSE`), so text renders
-/// without system fonts.
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-
-/// Registers the bundled font as `sans-serif` (idempotent).
-pub fn register_font() -> Result<()> {
-    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *ONCE.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
-    });
-    if ok {
-        Ok(())
-    } else {
-        Err(anyhow!("cannot load the bundled font"))
-    }
-}
+pub use crate::util::register_font;
 
 /// Draws up to three successful records' channels and the 13 biomarker histograms.
 pub fn plot(dir: &Path, out: &Path) -> Result<()> {

@@ -1,64 +1,14 @@
-//! What a dataset is made of: a simulator that maps the 7 prior parameters to the 5
-//! recorded signal channels (250 Hz, 10.24 s) and the 13 biomarkers of `docs/design.md`.
+//! What a dataset is made of: the output check every simulation passes, and the toy
+//! circulation that exercises the dataset machinery. The contract itself (channels,
+//! rate, biomarkers, the `Simulator` trait) lives in [`crate::schema`] and is
+//! re-exported here.
 
 use std::f64::consts::PI;
 
-/// Signal channels, in the order of `signals.npy`'s second axis.
-pub const CHANNELS: [&str; 5] = ["apw", "ppg", "bcg_hf", "bcg_lat", "bcg_dv"];
-/// Units of the channels.
-pub const CHANNEL_UNITS: [&str; 5] = ["mmHg", "mL", "cm/s", "cm/s", "cm/s"];
-/// Recording rate, Hz.
-pub const SIGNAL_RATE_HZ: u32 = 250;
-/// Samples per channel (10.24 s).
-pub const SIGNAL_SAMPLES: usize = 2560;
-/// The 13 biomarkers (key, unit), in the order of `biomarkers.npy`'s columns.
-pub const BIOMARKERS: [(&str, &str); 13] = [
-    ("lv_ees", "mmHg/mL"),
-    ("co", "L/min"),
-    ("hr", "bpm"),
-    ("map", "mmHg"),
-    ("cvp", "mmHg"),
-    ("mpap", "mmHg"),
-    ("pcwp", "mmHg"),
-    ("svr", "dyn s cm^-5"),
-    ("pvr", "dyn s cm^-5"),
-    ("lv_ef", "%"),
-    ("rv_ef", "%"),
-    ("lv_edv", "mL"),
-    ("lv_esv", "mL"),
-];
-
-/// Biomarker `key` of `b` (`BIOMARKERS` order); `None` for an unknown key.
-pub fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
-    BIOMARKERS.iter().position(|(k, _)| *k == key).map(|i| b[i])
-}
-
-/// One successful simulation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Simulation {
-    /// `CHANNELS.len() × SIGNAL_SAMPLES` values, channel-major.
-    pub signals: Vec<f32>,
-    /// The 13 biomarkers, `BIOMARKERS` order and units.
-    pub biomarkers: [f64; 13],
-}
-
-/// Why a simulation produced no usable record (kept in the dataset with its status).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Failure {
-    /// Why (stored by name in the shard's error file and the manifest's counts, and
-    /// by status class in `status.npy`).
-    pub kind: crate::schema::FailureKind,
-    /// Human-readable detail.
-    pub message: String,
-}
-
-/// A parameter → (signals, biomarkers) map.
-pub trait Simulator: Sync {
-    /// Name and version, recorded in the manifest (datasets only merge when equal).
-    fn version(&self) -> String;
-    /// Runs one simulation for `theta` (prior order).
-    fn simulate(&self, theta: &[f64]) -> Result<Simulation, Failure>;
-}
+pub use crate::schema::{
+    BIOMARKERS, CHANNEL_UNITS, CHANNELS, Failure, SIGNAL_RATE_HZ, SIGNAL_SAMPLES, Simulation,
+    Simulator, biomarker,
+};
 
 /// Checks a simulation's output shape and finiteness: a record either is complete
 /// and finite or becomes a failure, never a silent garbage row.
@@ -227,7 +177,7 @@ impl Simulator for ToyCirculation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::prior::Prior;
+    use crate::schema::prior::Prior;
 
     #[test]
     fn toy_records_are_finite_deterministic_and_respond_to_parameters() {

@@ -159,7 +159,7 @@ pub fn run_baseline(args: &BaselineArgs) -> Result<()> {
     )?;
     let json = serde_json::to_string_pretty(&r)? + "\n";
     if let Some(path) = &args.out {
-        crate::dataset::manifest::atomic_write_path(path, json.as_bytes())?;
+        crate::util::atomic_write_path(path, json.as_bytes())?;
     }
     if args.json {
         print!("{json}");

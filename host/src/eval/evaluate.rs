@@ -472,7 +472,7 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 pub fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(v)?;
     text.push('\n');
-    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
+    crate::util::atomic_write_path(path, text.as_bytes())
 }
 
 /// Reads `RUN/run.json`.

@@ -61,7 +61,7 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
 
 /// Fig. 3: coverage curves of `biomarkers` (rows) in the three column pairs.
 pub fn coverage_curves(out: &Path, s: &Summary, biomarkers: &[&str]) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let rows = biomarkers.len().max(1);
     let root = BitMapBackend::new(out, (1200, 60 + 300 * rows as u32)).into_drawing_area();
@@ -157,7 +157,7 @@ pub fn coverage_curves(out: &Path, s: &Summary, biomarkers: &[&str]) -> Result<(
 
 /// Coverage curves of every combination, one panel per biomarker (4 columns).
 pub fn coverage_by_combo(out: &Path, s: &Summary) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let Some(first) = s.combos.first() else {
         return Ok(());
@@ -240,7 +240,7 @@ pub enum BarMetric {
 
 /// Tables 2/3 as grouped bars: biomarkers on x, one bar per combination, ± sd.
 pub fn metric_bars(out: &Path, s: &Summary, metric: BarMetric) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let Some(first) = s.combos.first() else {
         return Ok(());
@@ -353,7 +353,7 @@ pub fn width_boxes(
     combos: &[String],
     biomarkers: &[&str],
 ) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let nb = biomarkers.len().max(1);
     let root = BitMapBackend::new(out, (400 * nb as u32, 520)).into_drawing_area();
@@ -446,7 +446,7 @@ pub fn width_boxes(
 /// Fig. 5: pair plot of the shown biomarkers' draws for one test case: 1D histograms
 /// on the diagonal, draws below it, the truth as a black cross / line.
 pub fn pair_plot(out: &Path, p: &PairPlot) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let k = p.biomarkers.len();
     if k == 0 || p.draws.is_empty() {
@@ -619,7 +619,7 @@ pub fn pair_plot(out: &Path, p: &PairPlot) -> Result<()> {
 
 /// TARP expected-coverage curves of every combination.
 pub fn tarp_curves(out: &Path, s: &Summary) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let root = BitMapBackend::new(out, (700, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
@@ -669,7 +669,7 @@ pub fn tarp_curves(out: &Path, s: &Summary) -> Result<()> {
 /// SBC rank histograms (pooled over seeds): rows are combinations, columns the
 /// figure biomarkers; the grey line is the uniform expectation.
 pub fn sbc_histograms(out: &Path, s: &Summary, biomarkers: &[&str]) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = err(out);
     let rows = s.combos.len().max(1);
     let cols = biomarkers.len().max(1);

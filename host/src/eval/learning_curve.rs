@@ -171,11 +171,8 @@ pub fn learning_curve(opts: &CurveOptions) -> Result<LearningCurve> {
         curve.points.insert(n, read_points(&eval)?);
     }
     let json = serde_json::to_string_pretty(&curve)? + "\n";
-    crate::dataset::manifest::atomic_write_path(
-        &opts.out.join("learning_curve.json"),
-        json.as_bytes(),
-    )?;
-    crate::dataset::manifest::atomic_write_path(
+    crate::util::atomic_write_path(&opts.out.join("learning_curve.json"), json.as_bytes())?;
+    crate::util::atomic_write_path(
         &opts.out.join("learning_curve.md"),
         markdown(&curve).as_bytes(),
     )?;
@@ -222,7 +219,7 @@ pub fn markdown(c: &LearningCurve) -> String {
 /// line per biomarker.
 fn figure(c: &LearningCurve, path: &Path) -> Result<()> {
     use plotters::prelude::*;
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let combos = c.combos();
     let sizes = c.sizes();
     if sizes.is_empty() {

@@ -15,7 +15,7 @@
 use super::config::{Combo, NpeConfig};
 use super::data::{Split, read_manifest};
 use super::train::{TrainData, TrainOptions, TrainOutcome, train_model};
-use crate::dataset::manifest::atomic_write_path;
+use crate::util::atomic_write_path;
 use anyhow::{Context, Result, anyhow, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};

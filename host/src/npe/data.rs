@@ -27,13 +27,18 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Dataset channel (order apw, ppg, bcg_hf, bcg_lat, bcg_dv) carrying a signal kind.
+/// Dataset channel ([`crate::schema::CHANNELS`]) carrying a signal kind: the BCG
+/// model input is the head–foot component.
 pub fn channel_index(kind: SignalKind) -> usize {
-    match kind {
-        SignalKind::Apw => 0,
-        SignalKind::Ppg => 1,
-        SignalKind::Bcg => 2,
-    }
+    let name = match kind {
+        SignalKind::Apw => "apw",
+        SignalKind::Ppg => "ppg",
+        SignalKind::Bcg => "bcg_hf",
+    };
+    crate::schema::CHANNELS
+        .iter()
+        .position(|c| *c == name)
+        .unwrap_or_default()
 }
 
 /// Reads the manifest of `dir` or fails naming the directory.
@@ -181,7 +186,7 @@ impl Split {
     /// Writes `split.json`.
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string(self)?;
-        crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
+        crate::util::atomic_write_path(path, text.as_bytes())
     }
 
     /// Reads `split.json`.
@@ -617,6 +622,18 @@ impl BiomarkerScaler {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_signal_kind_reads_its_own_dataset_channel() {
+        for kind in SignalKind::ALL {
+            let channel = crate::schema::CHANNELS[channel_index(kind)];
+            assert!(
+                channel.starts_with(kind.name()),
+                "{} reads {channel}",
+                kind.name()
+            );
+        }
+    }
 
     #[test]
     fn scaler_round_trips_and_logs_skewed_columns() {

@@ -7,7 +7,7 @@ use std::path::Path;
 
 /// Draws `history` to `out` (PNG).
 pub fn loss_curve(out: &Path, title: &str, history: &[EpochLog]) -> Result<()> {
-    crate::dataset::plot::register_font()?;
+    crate::util::register_font()?;
     let e = |e: DrawingAreaErrorKind<_>| anyhow!("{}: {e}", out.display());
     let root = BitMapBackend::new(out, (900, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;

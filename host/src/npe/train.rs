@@ -395,7 +395,7 @@ pub mod files {
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(v)?;
     text.push('\n');
-    crate::dataset::manifest::atomic_write_path(path, text.as_bytes())
+    crate::util::atomic_write_path(path, text.as_bytes())
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {

@@ -640,7 +640,7 @@ fn append_sensitivity_section(report: &Path, dataset: &Path, eval_dir: &Path) ->
             let png = eval_dir.join("sensitivity.png");
             crate::dataset::plot::sensitivity_heatmap(&s, &png)?;
             crate::eval::evaluate::write_json(&eval_dir.join("sensitivity.json"), &s)?;
-            let n_biomarkers = crate::dataset::simulator::BIOMARKERS.len();
+            let n_biomarkers = crate::schema::BIOMARKERS.len();
             sensitivity::markdown(&s, n_biomarkers, Some("sensitivity.png"))
         }
         Err(e) => {

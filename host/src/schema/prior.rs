@@ -2,6 +2,7 @@
 //! deterministically from (seed, sample index) so any subset of a dataset can be
 //! regenerated on its own and shards of a job array never overlap.
 
+use super::THETA_NAMES;
 use serde::{Deserialize, Serialize};
 
 /// One prior dimension.
@@ -25,7 +26,7 @@ pub struct Prior {
 }
 
 /// Number of simulator parameters.
-pub const N_PARAMS: usize = 7;
+pub const N_PARAMS: usize = THETA_NAMES.len();
 
 impl Prior {
     /// The prior of `docs/design.md` (Prior): hr, k1, k2, k3, lv_ees, r2_scale, c_scale.
@@ -36,16 +37,22 @@ impl Prior {
             low,
             high,
         };
+        // Paper Table 1, in the order of [`THETA_NAMES`].
+        let table = [
+            ("bpm", 40.0, 150.0),
+            ("g/(s^2 cm)", 1.5e6, 5e6),
+            ("1/cm", -15.0, -5.0),
+            ("g/(s^2 cm)", 1.5e5, 5e5),
+            ("mmHg/mL", 0.5, 5.0),
+            ("1", 0.9, 2.0),
+            ("1", 0.5, 2.0),
+        ];
         Self {
-            dims: vec![
-                d("hr", "bpm", 40.0, 150.0),
-                d("k1", "g/(s^2 cm)", 1.5e6, 5e6),
-                d("k2", "1/cm", -15.0, -5.0),
-                d("k3", "g/(s^2 cm)", 1.5e5, 5e5),
-                d("lv_ees", "mmHg/mL", 0.5, 5.0),
-                d("r2_scale", "1", 0.9, 2.0),
-                d("c_scale", "1", 0.5, 2.0),
-            ],
+            dims: THETA_NAMES
+                .iter()
+                .zip(table)
+                .map(|(name, (unit, low, high))| d(name, unit, low, high))
+                .collect(),
         }
     }
 

@@ -2,7 +2,7 @@
 """Seconds per training epoch of the paper's NPE in PyTorch on the CPU, for comparison
 with `cardiotwin bench train` (same architecture, batch size, optimiser and data sizes).
 
-Architecture (DESIGN.md, host/src/npe): per signal conv1d(1→40,k3,s2) → (40→40,k3,s2) →
+Architecture (docs/design.md, host/src/npe): per signal conv1d(1→40,k3,s2) → (40→40,k3,s2) →
 (40→40,k3,s2) → maxpool(3) → (40→20,k3) → (20→10,k3), ReLU, no padding, features
 flattened and concatenated; MAF with 5 affine MADE transforms (hidden 200,200,200, ReLU,
 context into the first hidden layer unmasked, log-scale α = 3·tanh(a/3)), reverse

@@ -24,22 +24,59 @@ pub const CHANNEL_UNITS: [&str; 5] = ["mmHg", "mL", "cm/s", "cm/s", "cm/s"];
 pub const SIGNAL_RATE_HZ: u32 = 250;
 /// Samples per channel (10.24 s).
 pub const SIGNAL_SAMPLES: usize = 2560;
-/// The 13 biomarkers (key, unit), in the order of `biomarkers.npy`'s columns.
-pub const BIOMARKERS: [(&str, &str); 13] = [
-    ("lv_ees", "mmHg/mL"),
-    ("co", "L/min"),
-    ("hr", "bpm"),
-    ("map", "mmHg"),
-    ("cvp", "mmHg"),
-    ("mpap", "mmHg"),
-    ("pcwp", "mmHg"),
-    ("svr", "dyn s cm^-5"),
-    ("pvr", "dyn s cm^-5"),
-    ("lv_ef", "%"),
-    ("rv_ef", "%"),
-    ("lv_edv", "mL"),
-    ("lv_esv", "mL"),
-];
+
+/// One biomarker: its key (file columns, JSON), unit and display name (the paper's
+/// spelling, for tables and figures).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Biomarker {
+    /// Key.
+    pub key: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Display name.
+    pub display: &'static str,
+}
+
+/// The 13 biomarkers, in the order of `biomarkers.npy`'s columns.
+pub const BIOMARKER_TABLE: [Biomarker; 13] = {
+    const fn b(key: &'static str, unit: &'static str, display: &'static str) -> Biomarker {
+        Biomarker { key, unit, display }
+    }
+    [
+        b("lv_ees", "mmHg/mL", "LV Ees"),
+        b("co", "L/min", "CO"),
+        b("hr", "bpm", "HR"),
+        b("map", "mmHg", "MAP"),
+        b("cvp", "mmHg", "CVP"),
+        b("mpap", "mmHg", "mPAP"),
+        b("pcwp", "mmHg", "PCWP"),
+        b("svr", "dyn s cm^-5", "SVR"),
+        b("pvr", "dyn s cm^-5", "PVR"),
+        b("lv_ef", "%", "LV EF"),
+        b("rv_ef", "%", "RV EF"),
+        b("lv_edv", "mL", "LV EDV"),
+        b("lv_esv", "mL", "LV ESV"),
+    ]
+};
+
+/// The 13 biomarkers as (key, unit), [`BIOMARKER_TABLE`]'s order.
+pub const BIOMARKERS: [(&str, &str); 13] = {
+    let mut out = [("", ""); 13];
+    let mut i = 0;
+    while i < 13 {
+        out[i] = (BIOMARKER_TABLE[i].key, BIOMARKER_TABLE[i].unit);
+        i += 1;
+    }
+    out
+};
+
+/// The display name of biomarker `key` (the key itself if it is not one).
+pub fn display_name(key: &str) -> &str {
+    BIOMARKER_TABLE
+        .iter()
+        .find(|b| b.key == key)
+        .map_or(key, |b| b.display)
+}
 
 /// Biomarker `key` of `b` (`BIOMARKERS` order); `None` for an unknown key.
 pub fn biomarker(b: &[f64; 13], key: &str) -> Option<f64> {
@@ -187,6 +224,16 @@ impl std::fmt::Display for FailureKind {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_biomarker_is_spelled_once_and_found_by_its_key() {
+        for (b, (key, unit)) in BIOMARKER_TABLE.iter().zip(BIOMARKERS) {
+            assert_eq!((b.key, b.unit), (key, unit));
+            assert_eq!(display_name(key), b.display);
+        }
+        assert_eq!(display_name("mpap"), "mPAP");
+        assert_eq!(display_name("not_a_biomarker"), "not_a_biomarker");
+    }
 
     #[test]
     fn names_are_serde_names_and_every_kind_has_a_status_class() {

@@ -36,25 +36,7 @@ pub use evaluate::{EvalOptions, ModelMetrics, RunEvaluation, Summary, evaluate_r
 /// The five biomarkers of the paper's Figures 3–5.
 pub const FIGURE_BIOMARKERS: [&str; 5] = ["co", "hr", "map", "svr", "lv_ef"];
 
-/// Display names of the biomarker keys (the paper's spelling).
-pub fn display_name(key: &str) -> &str {
-    match key {
-        "lv_ees" => "LV Ees",
-        "co" => "CO",
-        "hr" => "HR",
-        "map" => "MAP",
-        "cvp" => "CVP",
-        "mpap" => "mPAP",
-        "pcwp" => "PCWP",
-        "svr" => "SVR",
-        "pvr" => "PVR",
-        "lv_ef" => "LV EF",
-        "rv_ef" => "RV EF",
-        "lv_edv" => "LV EDV",
-        "lv_esv" => "LV ESV",
-        other => other,
-    }
-}
+pub use crate::schema::display_name;
 
 /// Serde for `f64` that writes NaN as `null` and reads `null` back as NaN (JSON has
 /// no NaN; an R² of a constant biomarker or an sd over one seed is NaN).

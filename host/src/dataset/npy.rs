@@ -1,5 +1,11 @@
-//! Minimal `.npy` (format 1.0) writer and reader for little-endian C-order arrays:
-//! what `numpy.load` reads without options.
+//! `.npy` writer (format 1.0, little-endian, C order: what `numpy.load` reads without
+//! options) and reader (formats 1–3, every float and integer type NumPy writes, either
+//! byte order).
+//!
+//! Hand-written rather than `npyz`/`ndarray-npy` on purpose: the dataset's checksums
+//! pin the exact header bytes (NumPy's 64-byte padding), and the reader must refuse a
+//! header that claims more data than the file holds *before* allocating it (signal
+//! files come from users); both fit in these 300 lines without another dependency.
 
 use std::io::{Read, Write};
 

@@ -5,7 +5,7 @@
 //! Hand-written rather than `npyz`/`ndarray-npy` on purpose: the dataset's checksums
 //! pin the exact header bytes (NumPy's 64-byte padding), and the reader must refuse a
 //! header that claims more data than the file holds *before* allocating it (signal
-//! files come from users); both fit in these 300 lines without another dependency.
+//! files come from users); both fit in this file without another dependency.
 
 use std::io::{Read, Write};
 

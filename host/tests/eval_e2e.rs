@@ -211,6 +211,16 @@ fn evaluate_a_toy_run() {
         cell("bcg", "co")["npe_mode_r2"].is_null(),
         "bcg was not trained"
     );
+    // The validation evaluation is not the test set's: refused, not compared.
+    let o = Command::new(bin())
+        .args(["baseline", "--run", &s(&runp), "--eval", &s(&ev_val)])
+        .output()
+        .expect("run cardiotwin");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("evaluated other records"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

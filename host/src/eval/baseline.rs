@@ -78,7 +78,9 @@ pub struct BaselineReport {
 /// Posterior R² of one evaluation: combo → biomarker → (mode, median).
 type NpeR2 = BTreeMap<String, BTreeMap<String, (Option<f64>, Option<f64>)>>;
 
-fn read_npe_r2(eval: &Path) -> Result<NpeR2> {
+/// The posterior R² of `eval`, after checking that it evaluated `test` (the run's test
+/// records): an evaluation of another run or split would be compared silently.
+fn read_npe_r2(eval: &Path, test: &[u64]) -> Result<NpeR2> {
     let path = eval.join("metrics.json");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;
@@ -100,6 +102,22 @@ fn read_npe_r2(eval: &Path) -> Result<NpeR2> {
                 b.clone(),
                 (m["r2_mean"].as_f64(), m["r2_median_mean"].as_f64()),
             );
+        }
+        let per_model = eval.join(combo).join("seed0").join("metrics.json");
+        let evaluated: Option<Vec<u64>> = std::fs::read_to_string(&per_model)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|j| serde_json::from_value(j["test_index"].clone()).ok());
+        match evaluated {
+            Some(idx) if idx == test => {}
+            Some(_) => bail!(
+                "{}: evaluated other records than this run's test set (another run, or --split val / --max-test); evaluate the run on its test set first",
+                per_model.display()
+            ),
+            None => bail!(
+                "{}: missing or unreadable; --eval must be a complete `cardiotwin evaluate` directory",
+                per_model.display()
+            ),
         }
     }
     Ok(out)
@@ -209,7 +227,7 @@ pub fn regression_baseline(
     let info = read_run_info(run)?;
     let dataset = run_dataset(run, &info, dataset_override)?;
     let split = Split::read(&run.join("split.json"))?;
-    let npe = eval.map(read_npe_r2).transpose()?;
+    let npe = eval.map(|e| read_npe_r2(e, &split.test)).transpose()?;
     let kinds = SignalKind::ALL.to_vec();
     let offset = info.eval_offset;
     let mut subsets = Vec::new();

@@ -201,20 +201,9 @@ fn standardise(x: &mut DMatrix<f64>, mean: &[f64], sd: &[f64]) {
     }
 }
 
-/// R² of `pred` against `truth`.
+/// R² of `pred` against `truth` (the evaluation's definition).
 fn r2(pred: &DVector<f64>, truth: &DVector<f64>) -> f64 {
-    let m = truth.mean();
-    let ss_tot: f64 = truth.iter().map(|v| (v - m).powi(2)).sum();
-    let ss_res: f64 = pred
-        .iter()
-        .zip(truth.iter())
-        .map(|(a, b)| (a - b).powi(2))
-        .sum();
-    if ss_tot <= 1e-300 {
-        f64::NAN
-    } else {
-        1.0 - ss_res / ss_tot
-    }
+    super::metrics::r2(pred.as_slice(), truth.as_slice(), 1)[0]
 }
 
 /// Fits the baseline on `run` (see the module docs); `eval`, if given, is an

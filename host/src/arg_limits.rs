@@ -47,11 +47,6 @@ pub fn bench_simulations() -> RangedU64ValueParser<u64> {
     RangedU64ValueParser::new().range(0..=MAX_BENCH_SIMULATIONS)
 }
 
-/// [`bench_simulations`] for arguments counted in `usize`.
-pub fn bench_simulations_usize() -> RangedU64ValueParser<usize> {
-    RangedU64ValueParser::new().range(0..=MAX_BENCH_SIMULATIONS)
-}
-
 /// `--log-every`: a finite number of seconds in 0.1 ..= [`MAX_LOG_SECONDS`].
 pub fn log_seconds(s: &str) -> Result<f64, String> {
     let v: f64 = s

@@ -305,8 +305,9 @@ mod tests {
     fn the_heart_rate_of_a_pulse_train_is_found_to_a_tenth_of_a_beat() {
         for bpm in [40.0f32, 55.0, 75.0, 96.0, 120.0, 150.0] {
             let f = pulse_features(&pulse(bpm, 0.15, 0.3)).unwrap();
+            // Measured: at most 0.037 bpm off (75 and 96 bpm).
             assert!(
-                (f.hr_bpm - bpm).abs() < 0.1 * bpm / 60.0 + 0.1,
+                (f.hr_bpm - bpm).abs() < 0.1,
                 "{bpm} bpm read as {}",
                 f.hr_bpm
             );
@@ -330,6 +331,8 @@ mod tests {
     fn features_do_not_depend_on_where_the_window_starts() {
         let a = pulse_features(&pulse(72.0, 0.2, 0.0)).unwrap();
         let b = pulse_features(&pulse(72.0, 0.2, 0.37)).unwrap();
+        // Measured: 72.008 against 72.188 bpm (0.25 %). The parabola through the
+        // autocorrelation's peak sees this sawtooth's jump at another phase.
         assert!(
             (a.hr_bpm - b.hr_bpm).abs() < 0.2,
             "{} vs {}",

@@ -14,15 +14,14 @@
 //! the posterior does not, the information is in the window and the estimator (or its
 //! training) leaves it there.
 
-use super::evaluate::{read_run_info, run_dataset};
+use super::evaluate::{MetricsByCombo, read_run_info, run_dataset};
 use crate::npe::Combo;
 use crate::npe::data::{Split, load_records};
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use cardiotwin_shared::features::{N_FEATURES, pulse_features};
 use cardiotwin_shared::{Affine, SignalKind, WINDOW_LEN};
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Ridge penalties tried, relative to the number of training records.
@@ -75,34 +74,11 @@ pub struct BaselineReport {
     pub combos: Vec<ComboBaseline>,
 }
 
-/// Posterior R² of one evaluation: combo → biomarker → (mode, median).
-type NpeR2 = BTreeMap<String, BTreeMap<String, (Option<f64>, Option<f64>)>>;
-
-/// The posterior R² of `eval`, after checking that it evaluated `test` (the run's test
-/// records): an evaluation of another run or split would be compared silently.
-fn read_npe_r2(eval: &Path, test: &[u64]) -> Result<NpeR2> {
-    let path = eval.join("metrics.json");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let j: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not an evaluation's metrics.json", path.display()))?;
-    let mut out = NpeR2::new();
-    let Some(combos) = j.as_object() else {
-        bail!(
-            "{}: expected combination → biomarker → metrics",
-            path.display()
-        );
-    };
-    for (combo, bios) in combos {
-        let Some(bios) = bios.as_object() else {
-            continue;
-        };
-        for (b, m) in bios {
-            out.entry(combo.clone()).or_default().insert(
-                b.clone(),
-                (m["r2_mean"].as_f64(), m["r2_median_mean"].as_f64()),
-            );
-        }
+/// The metrics of `eval` (for the posterior's mode and median R²), after checking that it evaluated `test` (the run's test records): an evaluation of another
+/// run or split would be compared silently.
+fn read_npe_r2(eval: &Path, test: &[u64]) -> Result<MetricsByCombo> {
+    let metrics = super::evaluate::read_metrics(eval)?;
+    for combo in metrics.keys() {
         let per_model = eval.join(combo).join("seed0").join("metrics.json");
         let evaluated: Option<Vec<u64>> = std::fs::read_to_string(&per_model)
             .ok()
@@ -120,7 +96,12 @@ fn read_npe_r2(eval: &Path, test: &[u64]) -> Result<NpeR2> {
             ),
         }
     }
-    Ok(out)
+    Ok(metrics)
+}
+
+/// A NaN metric (JSON null) as `None`.
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
 
 /// Features of every row of `wanted` for `kinds`: `[row][kind][feature]` flat, and the
@@ -272,12 +253,12 @@ pub fn regression_baseline(
                 }
             }
             let ridge_r2 = r2(&(&xs * fit(best)).add_scalar(y_mean), &ys);
-            let (npe_mode_r2, npe_median_r2) = npe
+            let summary = npe
                 .as_ref()
                 .and_then(|n| n.get(&combo.name()))
-                .and_then(|b| b.get(key))
-                .copied()
-                .unwrap_or((None, None));
+                .and_then(|b| b.get(key));
+            let npe_mode_r2 = summary.and_then(|m| finite(m.r2_mean));
+            let npe_median_r2 = summary.and_then(|m| finite(m.r2_median_mean));
             cells.push(Cell {
                 biomarker: key.clone(),
                 ridge_r2,

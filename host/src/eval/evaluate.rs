@@ -462,6 +462,15 @@ fn sha256_file(p: &Path) -> Result<String> {
         .collect())
 }
 
+/// An evaluation's `metrics.json`: combination → biomarker → summary over seeds.
+pub type MetricsByCombo = BTreeMap<String, BTreeMap<String, BiomarkerSummary>>;
+
+/// Reads the `metrics.json` of the evaluation directory `eval`.
+pub fn read_metrics(eval: &Path) -> Result<MetricsByCombo> {
+    read_json(&eval.join("metrics.json"))
+        .with_context(|| format!("{} is not an evaluation", eval.display()))
+}
+
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -811,7 +820,7 @@ pub fn summarise(models: &[ModelMetrics]) -> Vec<ComboSummary> {
 
 /// Writes `metrics.json` (combo → biomarker → summary), `summary.json`, `summary.csv`.
 pub fn write_summary(out: &Path, s: &Summary) -> Result<()> {
-    let mut by_combo: BTreeMap<String, BTreeMap<String, BiomarkerSummary>> = BTreeMap::new();
+    let mut by_combo = MetricsByCombo::new();
     for c in &s.combos {
         let e = by_combo.entry(c.combo.clone()).or_default();
         for (k, b) in c.biomarkers.iter().zip(&c.per_biomarker) {

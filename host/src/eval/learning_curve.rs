@@ -98,27 +98,24 @@ pub struct CurveOptions {
 }
 
 fn read_points(eval: &Path) -> Result<BTreeMap<String, BTreeMap<String, CurvePoint>>> {
-    let path = eval.join("metrics.json");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let j: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not an evaluation's metrics.json", path.display()))?;
-    let mut out = BTreeMap::new();
-    for (combo, bios) in j.as_object().into_iter().flatten() {
-        for (b, m) in bios.as_object().into_iter().flatten() {
-            out.entry(combo.clone())
-                .or_insert_with(BTreeMap::new)
-                .insert(
-                    b.clone(),
-                    CurvePoint {
-                        r2_mode: m["r2_mean"].as_f64(),
-                        r2_median: m["r2_median_mean"].as_f64(),
-                        mace: m["mace_mean"].as_f64(),
-                    },
-                );
-        }
-    }
-    Ok(out)
+    let finite = |v: f64| v.is_finite().then_some(v);
+    Ok(super::evaluate::read_metrics(eval)?
+        .into_iter()
+        .map(|(combo, bios)| {
+            let points = bios
+                .into_iter()
+                .map(|(b, m)| {
+                    let p = CurvePoint {
+                        r2_mode: finite(m.r2_mean),
+                        r2_median: finite(m.r2_median_mean),
+                        mace: finite(m.mace_mean),
+                    };
+                    (b, p)
+                })
+                .collect();
+            (combo, points)
+        })
+        .collect())
 }
 
 /// Trains and evaluates every size (resumable: each stage skips what is done).

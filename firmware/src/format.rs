@@ -5,6 +5,13 @@
 //! ([`Payload`]). Every array in the payload is a byte string read in place
 //! ([`Le`]); lists have fixed capacities ([`crate::limits`]).
 //!
+//! Version 4 is the version-3 payload followed by an [`Extension`]: a list of tagged
+//! records (today one, [`Record::Inputs`]: each input's window conditioning and the
+//! int16 quantiser of the scalar it hands to the flow's context). A version-3 file
+//! has no extension and loads as it always did; the exporter writes version 3
+//! whenever no record is needed, so older models and their digests stay valid. A new
+//! record kind is a new variant at the end: files written before it still decode.
+//!
 //! Quantisation conventions (the loader checks every shape against them):
 //! - activations of the CNN (its input included) are int16 (version 3; ReLU outputs
 //!   `0..=32767`), channel-last `[time][channel]`: int8 resolves only ~1/127 of a
@@ -24,15 +31,20 @@
 //!   int16 with a per-transform scale; the shifts and log-scales come out in f32.
 
 use crate::le::{Le, Text};
-use crate::limits::{MAX_CONVS, MAX_DIM, MAX_MADE_LAYERS, MAX_SIGNALS, MAX_TRANSFORMS};
-use cardiotwin_shared::{SignalConfig, SignalKind};
+use crate::limits::{
+    MAX_CONVS, MAX_DIM, MAX_MADE_LAYERS, MAX_RECORDS, MAX_SIGNALS, MAX_TRANSFORMS,
+};
+use cardiotwin_shared::{Conditioning, SignalConfig, SignalKind};
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
 /// File magic.
 pub const MAGIC: [u8; 4] = *b"CTM1";
-/// Payload format version this firmware reads.
-pub const FORMAT_VERSION: u16 = 3;
+/// Newest payload format version this firmware reads (it reads
+/// [`OLDEST_FORMAT_VERSION`] too).
+pub const FORMAT_VERSION: u16 = 4;
+/// Oldest payload format version this firmware reads (no extension).
+pub const OLDEST_FORMAT_VERSION: u16 = 3;
 /// Magic + version + length + CRC32.
 pub const HEADER_LEN: usize = 14;
 
@@ -68,11 +80,16 @@ pub fn crc32(bytes: &[u8]) -> u32 {
     !c
 }
 
-/// The 14-byte header for `payload`.
+/// The 14-byte header of a version-3 `payload`.
 pub fn header(payload: &[u8]) -> [u8; HEADER_LEN] {
+    header_v(payload, OLDEST_FORMAT_VERSION)
+}
+
+/// The 14-byte header of a `payload` of format `version`.
+pub fn header_v(payload: &[u8], version: u16) -> [u8; HEADER_LEN] {
     let mut h = [0u8; HEADER_LEN];
     h[0..4].copy_from_slice(&MAGIC);
-    h[4..6].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+    h[4..6].copy_from_slice(&version.to_le_bytes());
     h[6..10].copy_from_slice(&(payload.len() as u32).to_le_bytes());
     h[10..14].copy_from_slice(&crc32(payload).to_le_bytes());
     h
@@ -255,4 +272,38 @@ pub struct Payload<'a> {
     /// Biomarkers, flow order.
     #[serde(borrow)]
     pub biomarkers: Vec<Biomarker<'a>, MAX_DIM>,
+}
+
+/// How one input's window is conditioned before the affine scaling, and the int16
+/// quantiser of the context scalar it hands over (format 4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InputConditioning {
+    /// The shared crate's conditioning (condition and scalar standardisation).
+    pub conditioning: Conditioning,
+    /// Scalar quantiser: `q = clamp(rint(s · scalar_inv_scale), −32767, 32767)`
+    /// (unused when the condition hands no scalar).
+    pub scalar_inv_scale: f32,
+}
+
+impl InputConditioning {
+    /// No conditioning, no scalar (every input of a version-3 model).
+    pub const KEEP: InputConditioning = InputConditioning {
+        conditioning: Conditioning::KEEP,
+        scalar_inv_scale: 1.0,
+    };
+}
+
+/// One record of the format-4 extension.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Record {
+    /// Per input (model order): its conditioning. The scalars go to the
+    /// concatenated features after every CNN's features, in input order.
+    Inputs(Vec<InputConditioning, MAX_SIGNALS>),
+}
+
+/// The format-4 extension after the version-3 payload.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Extension {
+    /// Records, each kind at most once.
+    pub records: Vec<Record, MAX_RECORDS>,
 }

@@ -37,6 +37,8 @@ pub const MAX_TRANSFORMS: usize = 8;
 pub const MAX_MADE_LAYERS: usize = 4;
 /// Units of any MADE hidden layer.
 pub const MAX_HIDDEN: usize = 256;
+/// Records in a format-4 extension.
+pub const MAX_RECORDS: usize = 4;
 /// Bytes of a biomarker name or unit.
 pub const MAX_NAME: usize = 32;
 /// Posterior draws one call may ask for (the caller's buffers hold them).

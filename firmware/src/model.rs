@@ -3,11 +3,13 @@
 //! shape, index, degree and accumulator bound against [`crate::limits`], so the
 //! inference code can never index out of bounds or overflow on a model that loaded.
 
-use crate::format::{self, Cnn, Conv, Linear, MadeLayer, Payload, Requant};
+use crate::format::{
+    self, Cnn, Conv, Extension, InputConditioning, Linear, MadeLayer, Payload, Record, Requant,
+};
 use crate::kernels::requant::FAST_MIN_SHIFT;
 use crate::le::Le;
 use crate::limits::*;
-use cardiotwin_shared::{SignalConfig, SignalKind};
+use cardiotwin_shared::{Conditioning, SignalConfig, SignalKind};
 use core::fmt;
 use core::mem::MaybeUninit;
 use serde::Deserialize;
@@ -102,8 +104,11 @@ fn check(ok: bool, field: &'static str, limit: &'static str) -> Result<(), LoadE
 #[derive(Debug, Clone)]
 pub struct Model<'a> {
     pub(crate) p: Payload<'a>,
+    version: u16,
+    cond: heapless::Vec<InputConditioning, MAX_SIGNALS>,
     kinds: heapless::Vec<SignalKind, MAX_SIGNALS>,
     per_signal: heapless::Vec<usize, MAX_SIGNALS>,
+    scalars: usize,
     features: usize,
     context: usize,
 }
@@ -517,7 +522,7 @@ fn check_linear(l: &Linear<'_>, d_in: usize) -> Result<usize, LoadError> {
     check(
         i == d_in,
         "projection.d_in",
-        "the concatenated CNN feature count",
+        "the concatenated CNN feature count (context scalars included)",
     )?;
     check(
         (1..=MAX_CONTEXT).contains(&o),
@@ -547,8 +552,36 @@ fn check_linear(l: &Linear<'_>, d_in: usize) -> Result<usize, LoadError> {
     Ok(o)
 }
 
+/// Validates the inputs' conditioning (one per input); returns the context scalars.
+fn check_conditioning(cond: &[InputConditioning], inputs: usize) -> Result<usize, LoadError> {
+    check(
+        cond.len() == inputs,
+        "extension.inputs",
+        "one conditioning per input",
+    )?;
+    let mut n = 0;
+    for c in cond {
+        if c.conditioning.condition.has_scalar() {
+            let a = c.conditioning.scalar;
+            check(
+                a.shift.is_finite() && a.scale.is_finite() && a.scale != 0.0,
+                "extension.inputs[].conditioning.scalar",
+                "a finite shift and a finite, non-zero scale",
+            )?;
+            check(
+                c.scalar_inv_scale.is_finite() && c.scalar_inv_scale > 0.0,
+                "extension.inputs[].scalar_inv_scale",
+                "finite and > 0",
+            )?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
 fn validate(
     p: &Payload<'_>,
+    scalars: usize,
     per_signal: &mut heapless::Vec<usize, MAX_SIGNALS>,
 ) -> Result<(usize, usize), LoadError> {
     check(
@@ -584,10 +617,12 @@ fn validate(
             .map_err(|_| invalid("cnns", "at most 3 CNNs"))?;
         features += n;
     }
+    // The context scalars follow the CNN features.
+    features += scalars;
     check(
         features <= MAX_FEATURES,
         "cnns",
-        "at most 2048 features in all",
+        "at most 2048 features (context scalars included) in all",
     )?;
     let (context, qmax) = match &p.projection {
         Some(l) => (check_linear(l, features)?, 32767u16),
@@ -685,12 +720,14 @@ pub fn load_into<'a, 's>(
     bytes: &'a [u8],
     slot: &'s mut MaybeUninit<Model<'a>>,
 ) -> Result<&'s Model<'a>, LoadError> {
-    let payload = check_container(bytes)?;
-    parse_payload_into(payload, slot)
+    let (payload, version) = check_container(bytes)?;
+    let m = empty_in(slot);
+    decode_into(payload, version, m)?;
+    Ok(m)
 }
 
 /// The payload of a `.ctm` file whose header (magic, version, length, CRC) checks.
-fn check_container(bytes: &[u8]) -> Result<&[u8], LoadError> {
+fn check_container(bytes: &[u8]) -> Result<(&[u8], u16), LoadError> {
     let (head, payload) = bytes
         .split_at_checked(format::HEADER_LEN)
         .ok_or(LoadError::TooShort { len: bytes.len() })?;
@@ -703,7 +740,7 @@ fn check_container(bytes: &[u8]) -> Result<&[u8], LoadError> {
         }
     }
     let version = u16_at(4);
-    if version != format::FORMAT_VERSION {
+    if !(format::OLDEST_FORMAT_VERSION..=format::FORMAT_VERSION).contains(&version) {
         return Err(LoadError::UnsupportedVersion {
             found: version,
             supported: format::FORMAT_VERSION,
@@ -724,7 +761,7 @@ fn check_container(bytes: &[u8]) -> Result<&[u8], LoadError> {
             actual,
         });
     }
-    Ok(payload)
+    Ok((payload, version))
 }
 
 type De<'a> = postcard::Deserializer<'a, postcard::de_flavors::Slice<'a>>;
@@ -805,8 +842,11 @@ fn empty_in_writes_every_field(m: Model<'_>) {
                     },
                 biomarkers: _,
             },
+        version: _,
+        cond: _,
         kinds: _,
         per_signal: _,
+        scalars: _,
         features: _,
         context: _,
     } = m;
@@ -832,33 +872,72 @@ fn empty_in<'s, 'a>(slot: &'s mut MaybeUninit<Model<'a>>) -> &'s mut Model<'a> {
         addr_of_mut!((*m).p.flow.transforms).write(heapless::Vec::new());
         addr_of_mut!((*m).p.flow.perms).write(heapless::Vec::new());
         addr_of_mut!((*m).p.biomarkers).write(heapless::Vec::new());
+        addr_of_mut!((*m).version).write(0);
+        addr_of_mut!((*m).cond).write(heapless::Vec::new());
         addr_of_mut!((*m).kinds).write(heapless::Vec::new());
         addr_of_mut!((*m).per_signal).write(heapless::Vec::new());
+        addr_of_mut!((*m).scalars).write(0);
         addr_of_mut!((*m).features).write(0);
         addr_of_mut!((*m).context).write(0);
         &mut *m
     }
 }
 
-/// Decodes and validates a payload without the container (the fuzz and property
-/// tests use it to reach the parser past the CRC).
+/// Decodes and validates a version-3 payload without the container (the fuzz and
+/// property tests use it to reach the parser past the CRC).
 pub fn parse_payload(payload: &[u8]) -> Result<Model<'_>, LoadError> {
-    let mut slot = MaybeUninit::uninit();
-    parse_payload_into(payload, &mut slot).cloned()
+    parse_payload_v(payload, format::OLDEST_FORMAT_VERSION)
 }
 
-/// [`parse_payload`] into `slot` (see [`load_into`]).
+/// [`parse_payload`] of a payload of format `version` (3: no extension; 4: the
+/// extension follows the version-3 fields).
+pub fn parse_payload_v(payload: &[u8], version: u16) -> Result<Model<'_>, LoadError> {
+    let mut slot = MaybeUninit::uninit();
+    parse_payload_into(payload, version, &mut slot).cloned()
+}
+
+/// [`parse_payload_v`] into `slot` (see [`load_into`]).
 pub fn parse_payload_into<'a, 's>(
     payload: &'a [u8],
+    version: u16,
     slot: &'s mut MaybeUninit<Model<'a>>,
 ) -> Result<&'s Model<'a>, LoadError> {
+    if !(format::OLDEST_FORMAT_VERSION..=format::FORMAT_VERSION).contains(&version) {
+        return Err(LoadError::UnsupportedVersion {
+            found: version,
+            supported: format::FORMAT_VERSION,
+        });
+    }
     let m = empty_in(slot);
-    decode_into(payload, m)?;
+    decode_into(payload, version, m)?;
     Ok(m)
 }
 
+/// The format-4 extension's records applied to `m` (each kind at most once).
+fn apply_extension(ext: &Extension, m: &mut Model<'_>) -> Result<(), LoadError> {
+    let mut inputs = false;
+    for r in &ext.records {
+        match r {
+            Record::Inputs(c) => {
+                check(
+                    !inputs,
+                    "extension.records",
+                    "each record kind at most once",
+                )?;
+                inputs = true;
+                m.cond = c.clone();
+            }
+        }
+    }
+    check(
+        !ext.records.is_empty(),
+        "extension.records",
+        "at least one record (a model without one is version 3)",
+    )
+}
+
 #[inline(never)]
-fn decode_into<'a>(payload: &'a [u8], m: &mut Model<'a>) -> Result<(), LoadError> {
+fn decode_into<'a>(payload: &'a [u8], version: u16, m: &mut Model<'a>) -> Result<(), LoadError> {
     // Field by field, each list element by element, straight into the model
     // (postcard writes a struct as its fields in order, nothing else): the derived
     // visitors would hold every field, the finished lists and structs on the stack
@@ -877,14 +956,29 @@ fn decode_into<'a>(payload: &'a [u8], m: &mut Model<'a>) -> Result<(), LoadError
     list(&mut de, &mut f.transforms)?;
     list(&mut de, &mut f.perms)?;
     list(&mut de, &mut p.biomarkers)?;
+    m.version = version;
+    m.cond.clear();
+    if version >= 4 {
+        let mut ext = Extension::default();
+        field(&mut de, &mut ext)?;
+        apply_extension(&ext, m)?;
+    }
     let rest = de.finalize().unwrap_or(&[]);
     if !rest.is_empty() {
         return Err(LoadError::Malformed {
             what: "bytes after the payload",
         });
     }
+    if m.cond.is_empty() {
+        for _ in &m.p.inputs {
+            m.cond
+                .push(InputConditioning::KEEP)
+                .map_err(|_| invalid("inputs", "at most 3 signals"))?;
+        }
+    }
+    m.scalars = check_conditioning(&m.cond, m.p.inputs.len())?;
     m.per_signal.clear();
-    let (features, context) = validate(&m.p, &mut m.per_signal)?;
+    let (features, context) = validate(&m.p, m.scalars, &mut m.per_signal)?;
     m.features = features;
     m.context = context;
     m.kinds.clear();
@@ -929,9 +1023,42 @@ impl<'a> Model<'a> {
         usize::from(self.p.window_len)
     }
 
-    /// Concatenated CNN features.
+    /// Concatenated CNN features and context scalars (the projection's input).
     pub fn features(&self) -> usize {
         self.features
+    }
+
+    /// The `.ctm` format version the model came in (3 or 4).
+    pub fn format_version(&self) -> u16 {
+        self.version
+    }
+
+    /// Conditioning of input `i` (model order; none if `i` is out of range).
+    pub fn conditioning(&self, i: usize) -> Conditioning {
+        self.cond
+            .get(i)
+            .map_or(Conditioning::KEEP, |c| c.conditioning)
+    }
+
+    /// Context scalars the inputs hand to the flow (0 for a version-3 model).
+    pub fn scalars(&self) -> usize {
+        self.scalars
+    }
+
+    /// Where input `i`'s context scalar goes in the concatenated features and its
+    /// int16 quantiser's inverse scale, or `None` if it hands none.
+    pub fn scalar_slot(&self, i: usize) -> Option<(usize, f32)> {
+        let c = self.cond.get(i)?;
+        if !c.conditioning.condition.has_scalar() {
+            return None;
+        }
+        let before = self
+            .cond
+            .iter()
+            .take(i)
+            .filter(|c| c.conditioning.condition.has_scalar())
+            .count();
+        Some((self.features - self.scalars + before, c.scalar_inv_scale))
     }
 
     /// Features of each input's CNN, model order.

@@ -66,6 +66,23 @@ pub enum InferError {
     },
     /// [`Model::embed_stream`] without a finished window in [`Scratch::stream`].
     NoWindow,
+    /// Not one context scalar per input that hands one (format 4).
+    WrongScalarCount {
+        /// Scalars the model takes.
+        expected: usize,
+        /// Scalars given.
+        got: usize,
+    },
+    /// An input that hands a context scalar was embedded without it.
+    MissingScalar {
+        /// Input index (model order).
+        signal: usize,
+    },
+    /// A context scalar that is NaN or infinite, or given for an input without one.
+    BadScalar {
+        /// Input index (model order).
+        signal: usize,
+    },
     /// A shape the loader validated did not fit at run time (a bug, never a panic).
     Internal {
         /// Which buffer.
@@ -103,6 +120,19 @@ impl fmt::Display for InferError {
             }
             Self::NotEmbedded => write!(f, "sample() called before embed() on this scratch"),
             Self::NoWindow => write!(f, "embed_stream() without a finished window in the stream"),
+            Self::WrongScalarCount { expected, got } => {
+                write!(
+                    f,
+                    "{got} context scalar(s) given; the model takes {expected}"
+                )
+            }
+            Self::MissingScalar { signal } => {
+                write!(f, "input {signal} hands a context scalar and none was set")
+            }
+            Self::BadScalar { signal } => write!(
+                f,
+                "input {signal}'s context scalar is not finite or the input takes none"
+            ),
             Self::BadSummaryInput { what } => write!(f, "summaries: {what}"),
             Self::Internal { what } => write!(f, "internal error: {what}"),
         }
@@ -161,6 +191,8 @@ pub struct Scratch {
     feats: [i16; MAX_FEATURES],
     ctx16: [i16; MAX_CONTEXT],
     embedded: bool,
+    /// Bit `i`: input `i`'s context scalar is set for the observation being embedded.
+    scalars_set: u8,
     lent: Lent,
 }
 
@@ -183,6 +215,7 @@ impl Scratch {
             feats: [0; MAX_FEATURES],
             ctx16: [0; MAX_CONTEXT],
             embedded: false,
+            scalars_set: 0,
             lent: Lent::Ints,
         }
     }
@@ -305,13 +338,73 @@ impl<'a> Model<'a> {
         scratch: &mut Scratch,
         path: Path,
     ) -> Result<u32, InferError> {
+        self.embed_scalars_with(windows, &[], scratch, path)
+    }
+
+    /// [`Model::embed`] of a model whose inputs hand context scalars (format 4):
+    /// `scalars` holds one standardised scalar per such input, in input order (the
+    /// preprocessing's [`cardiotwin_shared::WindowReport::scalar`]).
+    pub fn embed_scalars(
+        &self,
+        windows: &[&[f32]],
+        scalars: &[f32],
+        scratch: &mut Scratch,
+    ) -> Result<u32, InferError> {
+        self.embed_scalars_with(windows, scalars, scratch, Path::DEFAULT)
+    }
+
+    /// [`Model::embed_scalars`] with an explicit kernel path.
+    pub fn embed_scalars_with(
+        &self,
+        windows: &[&[f32]],
+        scalars: &[f32],
+        scratch: &mut Scratch,
+        path: Path,
+    ) -> Result<u32, InferError> {
         scratch.embedded = false;
+        scratch.scalars_set = 0;
         self.check_windows(windows)?;
+        if scalars.len() != self.scalars() {
+            return Err(InferError::WrongScalarCount {
+                expected: self.scalars(),
+                got: scalars.len(),
+            });
+        }
         let mut sat = 0u32;
+        let mut next = scalars.iter();
         for (i, w) in windows.iter().enumerate() {
             sat += self.embed_signal_with(i, w, scratch, path)?;
+            if self.scalar_slot(i).is_some() {
+                let v = next.next().copied().unwrap_or(f32::NAN);
+                sat += self.set_scalar(i, v, scratch)?;
+            }
         }
         self.finish_embed(scratch)?;
+        Ok(sat)
+    }
+
+    /// Sets input `i`'s standardised context scalar for the observation being
+    /// embedded (format 4; after or before its [`Model::embed_signal`], before
+    /// [`Model::finish_embed`]). Returns 1 if it saturated int16, else 0.
+    pub fn set_scalar(
+        &self,
+        i: usize,
+        value: f32,
+        scratch: &mut Scratch,
+    ) -> Result<u32, InferError> {
+        scratch.embedded = false;
+        let Some((at, inv)) = self.scalar_slot(i) else {
+            return Err(InferError::BadScalar { signal: i });
+        };
+        if !value.is_finite() {
+            return Err(InferError::BadScalar { signal: i });
+        }
+        let dst = scratch
+            .feats
+            .get_mut(at..at + 1)
+            .ok_or(InferError::Internal { what: "features" })?;
+        let sat = embed::quantize_input(&[value], inv, dst);
+        scratch.scalars_set |= 1 << i;
         Ok(sat)
     }
 
@@ -393,9 +486,17 @@ impl<'a> Model<'a> {
             };
             check_window(i, window, n0)?;
             let dst = core::slice::from_raw_parts_mut(base.cast::<i16>().add(back), n0);
-            embed::quantize_input(window, input.inv_scale, dst)
+            (
+                embed::quantize_input(window, input.inv_scale, dst),
+                stream.scalar(),
+            )
         };
+        let (mut sat, scalar) = sat;
         scratch.end_stream();
+        if self.scalar_slot(i).is_some() {
+            let v = scalar.ok_or(InferError::MissingScalar { signal: i })?;
+            sat += self.set_scalar(i, v, scratch)?;
+        }
         let (cs, w16, dst) = scratch.cnn_parts(embed::feature_offset(self, i))?;
         embed::run_cnn_from_arena(cnn, n0, path, cs, w16, dst)?;
         Ok(sat)
@@ -404,6 +505,12 @@ impl<'a> Model<'a> {
     /// Projection and the flow's context terms, after every input's
     /// [`Model::embed_signal`].
     pub fn finish_embed(&self, scratch: &mut Scratch) -> Result<(), InferError> {
+        for i in 0..self.signals().len() {
+            if self.scalar_slot(i).is_some() && scratch.scalars_set & (1 << i) == 0 {
+                return Err(InferError::MissingScalar { signal: i });
+            }
+        }
+        scratch.scalars_set = 0;
         embed::project(self, &scratch.feats, &mut scratch.ctx16)?;
         let Scratch {
             shared,
@@ -543,8 +650,24 @@ impl<'a> Model<'a> {
         samples: &mut [f32],
         log_q: &mut [f32],
     ) -> Result<PosteriorStats, InferError> {
+        self.posterior_scalars(windows, &[], n, seed, scratch, samples, log_q)
+    }
+
+    /// [`Model::posterior`] of a model whose inputs hand context scalars
+    /// ([`Model::embed_scalars`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn posterior_scalars(
+        &self,
+        windows: &[&[f32]],
+        scalars: &[f32],
+        n: usize,
+        seed: u64,
+        scratch: &mut Scratch,
+        samples: &mut [f32],
+        log_q: &mut [f32],
+    ) -> Result<PosteriorStats, InferError> {
         check_buffers(n, self.dim(), samples.len(), log_q.len())?;
-        let saturated_inputs = self.embed(windows, scratch)?;
+        let saturated_inputs = self.embed_scalars(windows, scalars, scratch)?;
         self.sample(n, seed, scratch, samples, log_q)?;
         Ok(PosteriorStats {
             samples: n,

@@ -229,14 +229,16 @@ pub fn infer(
             .find(|r| r.kind == kind)
             .context("a needed signal vanished")?;
         let cfg = model.signal_config(i);
-        let pre = Preprocessor::new(rec.rate_hz, &cfg).map_err(|e| {
-            anyhow::anyhow!(
-                "{} ({}) at {} Hz: {e}",
-                kind.name(),
-                rec.source,
-                rec.rate_hz
-            )
-        })?;
+        let pre = Preprocessor::new(rec.rate_hz, &cfg)
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "{} ({}) at {} Hz: {e}",
+                    kind.name(),
+                    rec.source,
+                    rec.rate_hz
+                )
+            })?
+            .with_conditioning(&model.conditioning(i));
         let max = pre
             .max_offset(rec.samples.len() as u64, win)
             .with_context(|| {
@@ -261,14 +263,17 @@ pub fn infer(
         None => latest,
     };
     let mut windows = vec![vec![0.0f32; win]; needed.len()];
+    // Context scalars of a format-4 model's inputs, in input order.
+    let mut scalars = Vec::new();
     for ((rec, pre, _), w) in pres.iter().zip(windows.iter_mut()) {
-        pre.window(&rec.samples, offset, w).map_err(|e| {
+        let report = pre.window(&rec.samples, offset, w).map_err(|e| {
             anyhow::anyhow!(
                 "{} ({}) window at offset {offset}: {e}",
                 rec.kind.name(),
                 rec.source
             )
         })?;
+        scalars.extend(report.scalar);
     }
     let refs: Vec<&[f32]> = windows.iter().map(|w| w.as_slice()).collect();
     let d = model.dim();
@@ -276,7 +281,15 @@ pub fn infer(
     let mut log_q = vec![0.0f32; samples];
     let mut scratch = Box::new(Scratch::new());
     model
-        .posterior(&refs, samples, seed, &mut scratch, &mut theta, &mut log_q)
+        .posterior_scalars(
+            &refs,
+            &scalars,
+            samples,
+            seed,
+            &mut scratch,
+            &mut theta,
+            &mut log_q,
+        )
         .map_err(|e| anyhow::anyhow!("posterior sampling with {model_name}: {e}"))?;
     let summary = cardiotwin_firmware::summarize(&theta, &log_q, samples, d)
         .map_err(|e| anyhow::anyhow!("summaries: {e}"))?;

@@ -12,9 +12,11 @@
 
 use burn::tensor::Device;
 use cardiotwin::export::calibrate::model_kinds;
+use cardiotwin::export::cli::case_scalars;
 use cardiotwin::export::convert::float_model;
 use cardiotwin::infer_cmd::{Recording, infer};
 use cardiotwin::npe::config::{Combo, NpeConfig};
+use cardiotwin::npe::contract::{Amplitude, ApwLevel, InputContract};
 use cardiotwin::npe::data::BiomarkerScaler;
 use cardiotwin::npe::rng::Rng;
 use cardiotwin::npe::train::{
@@ -47,11 +49,20 @@ const NAMES: [(&str, &str); 5] = [
 
 /// A random model of `combo` with a hand-made scaler (two log-scaled biomarkers).
 fn posterior(combo: &str, seed: u64) -> Posterior {
-    let cfg: NpeConfig = toml::from_str(TINY).expect("tiny config");
+    posterior_with(combo, seed, InputContract::default())
+}
+
+/// [`posterior`] under input `contract` (its context scalars with hand-made
+/// standardisations).
+fn posterior_with(combo: &str, seed: u64, contract: InputContract) -> Posterior {
+    let mut cfg: NpeConfig = toml::from_str(TINY).expect("tiny config");
+    cfg.data.contract = contract;
     let combo = Combo::parse(combo).expect("combo");
     let device = Device::default();
     let d = NAMES.len();
-    let model = NpeModel::init(&cfg, combo.signals().len(), 0, d, seed, &device).expect("init");
+    let n_scalars = contract.total_scalars(combo.signals());
+    let model =
+        NpeModel::init(&cfg, combo.signals().len(), n_scalars, d, seed, &device).expect("init");
     let params = model.param_counts();
     let meta = ModelMeta {
         format: MODEL_FORMAT.into(),
@@ -69,7 +80,10 @@ fn posterior(combo: &str, seed: u64) -> Posterior {
                     shift: 0.1 * i as f32,
                     scale: 1.0 + 0.25 * i as f32,
                 },
-                scalar: None,
+                scalar: (contract.scalars(*k) == 1).then_some(AffineConst {
+                    shift: 0.3 + i as f32,
+                    scale: 0.5,
+                }),
             })
             .collect(),
         scaler: BiomarkerScaler {
@@ -111,7 +125,13 @@ fn window(hz: f64, phase: f64, rng: &mut Rng) -> Vec<f32> {
 
 /// `n` cases of windows for `signals` inputs.
 fn observations(n: usize, signals: usize, seed: u64) -> Observations {
+    observations_with(n, signals, 0, seed)
+}
+
+/// [`observations`] with `scalars` standard-normal context scalars per case.
+fn observations_with(n: usize, signals: usize, scalars: usize, seed: u64) -> Observations {
     let mut rng = Rng::new(seed);
+    let mut sc = Rng::new(seed ^ 0x5CA1);
     let mut windows = vec![Vec::with_capacity(n * WINDOW_LEN); signals];
     for _ in 0..n {
         let hz = rng.uniform_range(0.8, 2.2);
@@ -123,7 +143,7 @@ fn observations(n: usize, signals: usize, seed: u64) -> Observations {
     Observations {
         n,
         windows,
-        scalars: Vec::new(),
+        scalars: (0..n * scalars).map(|_| sc.normal() as f32).collect(),
     }
 }
 
@@ -140,6 +160,7 @@ fn calibration(obs: &Observations, dim: usize) -> Calibration {
         windows: (0..obs.n)
             .map(|i| case(obs, i).iter().map(|w| w.to_vec()).collect())
             .collect(),
+        scalars: (0..obs.n).map(|i| case_scalars(obs, i).to_vec()).collect(),
         theta_z: (0..obs.n)
             .map(|_| (0..dim).map(|_| rng.normal() as f32).collect())
             .collect(),
@@ -147,7 +168,8 @@ fn calibration(obs: &Observations, dim: usize) -> Calibration {
 }
 
 fn quantised(post: &Posterior, fm: &FloatModel) -> Vec<u8> {
-    let cal = calibration(&observations(96, post.meta().signals.len(), 5), post.dim());
+    let obs = observations_with(96, post.meta().signals.len(), post.n_scalars(), 5);
+    let cal = calibration(&obs, post.dim());
     build::quantize(fm, &cal, &QuantizeOptions::default()).expect("quantize")
 }
 
@@ -362,4 +384,110 @@ fn infer_names_missing_and_extra_signals() {
     )
     .expect_err("offset past the end");
     assert!(format!("{err:#}").contains("--offset 10000"), "{err:#}");
+}
+
+/// The contract's conditioning and context scalars survive the export: the f32
+/// reference has the burn density with the scalars in the context, the `.ctm` is
+/// format 4 and carries each input's conditioning, the quantised posterior follows
+/// the f32 one, and the scalars matter (changing one changes the draws).
+#[test]
+fn a_contract_model_exports_as_format_4_with_its_scalars() {
+    let contract = InputContract {
+        apw_level: ApwLevel::Context,
+        amplitude: Amplitude::Context,
+    };
+    let post = posterior_with("ppg+apw+bcg", 41, contract);
+    assert_eq!(post.n_scalars(), 3);
+    let fm = float_model(&post).expect("convert");
+    assert_eq!(fm.scalars(), 3);
+    let obs = observations_with(4, 3, 3, 7);
+    let n = 32;
+    let mut worst = 0.0f64;
+    for i in 0..obs.n {
+        let (theta, log_q) =
+            build::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 500)
+                .expect("float posterior");
+        let th: Vec<f64> = theta.iter().map(|&v| f64::from(v)).collect();
+        let burn = post.log_prob(&obs.select(&vec![i; n]), &th).expect("burn");
+        for k in 0..n {
+            worst = worst.max((f64::from(log_q[k]) - burn[k]).abs() / (1.0 + burn[k].abs()));
+        }
+    }
+    assert!(
+        worst < 1e-4,
+        "f32 reference vs burn with scalars: {worst:e}"
+    );
+    assert!(
+        build::float_posterior(&fm, &case(&obs, 0), n, 500).is_err(),
+        "a scalar model without its scalars must be refused"
+    );
+
+    let ctm = quantised(&post, &fm);
+    assert_eq!(u16::from_le_bytes([ctm[4], ctm[5]]), 4, "format version");
+    let model = cardiotwin_firmware::load(&ctm).expect("load");
+    assert_eq!((model.format_version(), model.scalars()), (4, 3));
+    let kinds = model_kinds(&post).expect("kinds");
+    for (i, k) in kinds.iter().enumerate() {
+        let want = contract.conditioning(*k, post.meta().signals[i].scalar.map(Into::into));
+        assert_eq!(model.conditioning(i), want, "conditioning of input {i}");
+    }
+    let d = post.dim();
+    let mut scratch = Box::new(cardiotwin_firmware::Scratch::new());
+    let (mut qt, mut ql) = (vec![0.0f32; n * d], vec![0.0f32; n]);
+    let mut worst_z = 0.0f64;
+    let sc = &post.meta().scaler;
+    for i in 0..obs.n {
+        let (ft, _) =
+            build::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 9)
+                .expect("float");
+        model
+            .posterior_scalars(
+                &case(&obs, i),
+                case_scalars(&obs, i),
+                n,
+                9,
+                &mut scratch,
+                &mut qt,
+                &mut ql,
+            )
+            .expect("quantised");
+        for j in 0..d {
+            let z = |v: f32| {
+                let v = f64::from(v);
+                let v = if sc.log[j] { v.ln() } else { v };
+                (v - sc.mean[j]) / sc.std[j]
+            };
+            let mut e: Vec<f64> = (0..n)
+                .map(|k| (z(qt[k * d + j]) - z(ft[k * d + j])).abs())
+                .collect();
+            e.sort_by(f64::total_cmp);
+            worst_z = worst_z.max(e[n / 2]);
+        }
+    }
+    assert!(
+        worst_z < 0.1,
+        "median |quantised − f32| {worst_z:.4} standardised units"
+    );
+    // Without its scalars the quantised model refuses too; with another scalar it
+    // draws differently.
+    assert!(
+        model
+            .posterior(&case(&obs, 0), n, 9, &mut scratch, &mut qt, &mut ql)
+            .is_err()
+    );
+    let mut moved = case_scalars(&obs, 0).to_vec();
+    model
+        .posterior_scalars(&case(&obs, 0), &moved, n, 9, &mut scratch, &mut qt, &mut ql)
+        .expect("a");
+    let a = qt.clone();
+    moved[0] += 2.0;
+    model
+        .posterior_scalars(&case(&obs, 0), &moved, n, 9, &mut scratch, &mut qt, &mut ql)
+        .expect("b");
+    assert_ne!(a, qt, "the APW level scalar does not reach the flow");
+
+    // The default contract still exports as format 3.
+    let plain = posterior("ppg+apw+bcg", 41);
+    let ctm3 = quantised(&plain, &float_model(&plain).expect("convert"));
+    assert_eq!(u16::from_le_bytes([ctm3[4], ctm3[5]]), 3);
 }

@@ -4,7 +4,8 @@
 //! rate in [`MIN_RATE_HZ`]..=[`MAX_RATE_HZ`] → anti-aliased rational resampling to
 //! [`MODEL_RATE_HZ`] ([`resample`]) → per-signal band limiting with causal biquads
 //! ([`biquad`]) → a window of [`WINDOW_LEN`] samples at a given offset → baseline removal
-//! and affine scaling ([`window`]) → optional int8 quantisation ([`quantize`]).
+//! the model's conditioning (centring or RMS normalisation, [`Conditioning`]) and affine
+//! scaling ([`window`]) → optional int8 quantisation ([`quantize`]).
 //!
 //! Two forms produce the same bits: [`preprocess_window`] on a whole record, and
 //! [`Stream`], which takes samples one at a time in fixed-size state, as a device
@@ -32,6 +33,7 @@ pub use error::PreprocessError;
 pub use pipeline::{Stream, WindowReport, preprocess_window};
 pub use quantize::{QuantReport, Quantizer};
 pub use resample::Resampler;
+pub use window::{Condition, Conditioning};
 
 /// Rate of every model input, Hz.
 pub const MODEL_RATE_HZ: u32 = 125;

@@ -8,7 +8,7 @@ use crate::checks::RawStats;
 use crate::config::SignalConfig;
 use crate::error::PreprocessError;
 use crate::resample::{MAX_OUTPUTS_PER_INPUT, Resampler, StreamingResampler};
-use crate::window::{apply_affine, remove_baseline};
+use crate::window::{Conditioning, apply_affine, remove_baseline};
 
 /// Largest window offset either form accepts, model-rate samples (~1 year at 125 Hz;
 /// keeps every position computation far from overflow).
@@ -27,6 +27,9 @@ pub struct WindowReport {
     pub raw_len: u64,
     /// Peak-to-peak of those raw samples, in signal units.
     pub raw_peak_to_peak: f32,
+    /// The standardised scalar the window's [`Conditioning`] hands to the context
+    /// (`None` for a condition that hands none).
+    pub scalar: Option<f32>,
 }
 
 /// Batch preprocessing for one channel at one raw rate (reuse it across records).
@@ -34,6 +37,7 @@ pub struct WindowReport {
 pub struct Preprocessor {
     resampler: Resampler,
     cfg: SignalConfig,
+    cond: Conditioning,
 }
 
 impl Preprocessor {
@@ -43,7 +47,15 @@ impl Preprocessor {
         Ok(Self {
             resampler: Resampler::new(rate_hz)?,
             cfg: *cfg,
+            cond: Conditioning::KEEP,
         })
+    }
+
+    /// The same preprocessing with the model's `cond` between baseline removal and
+    /// the affine scaling ([`Conditioning::KEEP`] by default).
+    pub fn with_conditioning(mut self, cond: &Conditioning) -> Self {
+        self.cond = *cond;
+        self
     }
 
     /// The resampler in use.
@@ -114,13 +126,14 @@ impl Preprocessor {
                 out[(k - offset) as usize] = f;
             }
         }
-        finish_window(out, &self.cfg);
+        let scalar = finish_window(out, &self.cfg, &self.cond);
         Ok(WindowReport {
             index: 0,
             offset,
             raw_start,
             raw_len: raw_end - raw_start,
             raw_peak_to_peak: stats.peak_to_peak(),
+            scalar,
         })
     }
 }
@@ -137,10 +150,13 @@ pub fn preprocess_window(
     Preprocessor::new(rate_hz, cfg)?.window(raw, offset, out)
 }
 
-/// Baseline removal then affine scaling, shared by both forms.
-fn finish_window(w: &mut [f32], cfg: &SignalConfig) {
+/// Baseline removal, the conditioning, then affine scaling, shared by both forms;
+/// returns the conditioning's standardised scalar.
+fn finish_window(w: &mut [f32], cfg: &SignalConfig, cond: &Conditioning) -> Option<f32> {
     remove_baseline(w, cfg.baseline);
+    let scalar = cond.apply(w);
     apply_affine(w, cfg.affine);
+    scalar
 }
 
 /// Streaming form: push raw samples as they arrive; consecutive windows of `N`
@@ -153,6 +169,8 @@ fn finish_window(w: &mut [f32], cfg: &SignalConfig) {
 /// every later window.
 pub struct Stream<const N: usize> {
     cfg: SignalConfig,
+    cond: Conditioning,
+    scalar: Option<f32>,
     resampler: StreamingResampler,
     cascade: Cascade,
     offset: u64,
@@ -189,6 +207,8 @@ impl<const N: usize> Stream<N> {
     pub const fn idle() -> Self {
         Self {
             cfg: SignalConfig::default_for(crate::SignalKind::Apw),
+            cond: Conditioning::KEEP,
+            scalar: None,
             resampler: StreamingResampler::idle(),
             cascade: Cascade::EMPTY,
             offset: 0,
@@ -218,6 +238,8 @@ impl<const N: usize> Stream<N> {
         // before the slot is read as initialised; 0.0f32 is the all-zero bit pattern.
         unsafe {
             addr_of_mut!((*p).cfg).write(SignalConfig::default_for(crate::SignalKind::Apw));
+            addr_of_mut!((*p).cond).write(Conditioning::KEEP);
+            addr_of_mut!((*p).scalar).write(None);
             StreamingResampler::write_idle(addr_of_mut!((*p).resampler));
             addr_of_mut!((*p).cascade).write(Cascade::EMPTY);
             addr_of_mut!((*p).offset).write(0);
@@ -265,10 +287,31 @@ impl<const N: usize> Stream<N> {
         }
         self.resampler.rebuild(rate_hz)?;
         self.cfg = *cfg;
+        self.cond = Conditioning::KEEP;
         self.cascade = Cascade::new(&cfg.band);
         self.offset = offset;
         self.reset();
         Ok(())
+    }
+
+    /// [`Stream::configure`] with the model's conditioning between baseline removal
+    /// and the affine scaling (read each window's scalar with [`Stream::scalar`]).
+    pub fn configure_conditioned(
+        &mut self,
+        rate_hz: u32,
+        cfg: &SignalConfig,
+        cond: &Conditioning,
+        offset: u64,
+    ) -> Result<(), PreprocessError> {
+        self.configure(rate_hz, cfg, offset)?;
+        self.cond = *cond;
+        Ok(())
+    }
+
+    /// The standardised context scalar of the last finished window (`None` when
+    /// [`Stream::window`] is, or when the conditioning hands none).
+    pub fn scalar(&self) -> Option<f32> {
+        self.window().and(self.scalar)
     }
 
     /// Starts over, as if just constructed.
@@ -278,6 +321,7 @@ impl<const N: usize> Stream<N> {
         self.fill = 0;
         self.ready = false;
         self.window_ok = false;
+        self.scalar = None;
         self.pending_len = 0;
         self.produced = 0;
         self.windows = 0;
@@ -377,13 +421,14 @@ impl<const N: usize> Stream<N> {
             return Err(e);
         }
         self.window_ok = true;
-        finish_window(&mut self.window, &self.cfg);
+        self.scalar = finish_window(&mut self.window, &self.cfg, &self.cond);
         Ok(Some(WindowReport {
             index: w,
             offset: self.offset + w * N as u64,
             raw_start,
             raw_len: raw_end - raw_start,
             raw_peak_to_peak: stats.peak_to_peak(),
+            scalar: self.scalar,
         }))
     }
 }
@@ -394,6 +439,8 @@ impl<const N: usize> Stream<N> {
 fn idle_in_covers_every_field<const N: usize>(s: Stream<N>) {
     let Stream {
         cfg: _,
+        cond: _,
+        scalar: _,
         resampler: _,
         cascade: _,
         offset: _,

@@ -1,8 +1,82 @@
-//! Window conditioning after band limiting: baseline removal, then affine scaling;
-//! and the window's level and amplitude, which a model may take beside the window
-//! (the APW's mean pressure, a PPG's unknown gain).
+//! Window conditioning after band limiting: baseline removal, then the model's
+//! [`Condition`] (centring or RMS normalisation, which may hand the window's level or
+//! amplitude to the flow's context: the APW's mean pressure, a PPG's unknown gain),
+//! then affine scaling.
 
 use crate::config::{Affine, Baseline};
+
+/// What a model does to a window between baseline removal and the affine scaling
+/// (`.ctm` format 4 stores it per input; format 3 is always [`Condition::Keep`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum Condition {
+    /// The window as it is (its level and amplitude stay in it).
+    #[default]
+    Keep,
+    /// The window's mean is removed and handed to the context (the APW's level).
+    Centre,
+    /// The window is divided by its RMS; the amplitude is discarded.
+    Normalise,
+    /// The window is divided by its RMS and ln RMS goes to the context.
+    NormaliseLn,
+}
+
+impl Condition {
+    /// Whether this condition hands a scalar to the context.
+    pub const fn has_scalar(self) -> bool {
+        matches!(self, Self::Centre | Self::NormaliseLn)
+    }
+
+    /// Applies the condition to a window whose baseline is already removed; returns
+    /// the scalar it hands to the context (unscaled), if any.
+    pub fn apply(self, w: &mut [f32]) -> Option<f32> {
+        match self {
+            Self::Keep => None,
+            Self::Centre => {
+                let level = mean(w);
+                remove_baseline(w, Baseline::Mean);
+                Some(level)
+            }
+            Self::Normalise => {
+                normalise_rms(w);
+                None
+            }
+            Self::NormaliseLn => Some(ln_amplitude(normalise_rms(w))),
+        }
+    }
+}
+
+/// A [`Condition`] and the standardisation of the scalar it hands to the context:
+/// `s' = (s − shift)·scale`, the same form as the window's [`Affine`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Conditioning {
+    /// What happens to the window.
+    pub condition: Condition,
+    /// Standardisation of the scalar (unused when the condition hands none).
+    pub scalar: Affine,
+}
+
+impl Conditioning {
+    /// No conditioning (every format-3 model).
+    pub const KEEP: Conditioning = Conditioning {
+        condition: Condition::Keep,
+        scalar: Affine::IDENTITY,
+    };
+
+    /// Applies the condition; returns the standardised scalar, if any.
+    pub fn apply(&self, w: &mut [f32]) -> Option<f32> {
+        self.condition
+            .apply(w)
+            .map(|s| (s - self.scalar.shift) * self.scalar.scale)
+    }
+}
+
+impl Default for Affine {
+    fn default() -> Self {
+        Affine::IDENTITY
+    }
+}
 
 /// Removes the baseline from `w` in place.
 ///
@@ -146,6 +220,40 @@ mod tests {
         remove_baseline(&mut w, Baseline::Linear);
         let worst = w.iter().fold(0.0f32, |m, v| m.max(v.abs()));
         assert!(worst < 1e-4, "residual of a pure ramp {worst}");
+    }
+
+    #[test]
+    fn conditions_centre_or_normalise_and_hand_the_right_scalar() {
+        let pulse = |level: f32, amp: f32| {
+            let mut w = [0.0f32; 1000];
+            for (i, v) in w.iter_mut().enumerate() {
+                *v = level + amp * libm::sinf(i as f32 * core::f32::consts::TAU / 100.0);
+            }
+            w
+        };
+        let mut w = pulse(93.0, 20.0);
+        let c = Conditioning {
+            condition: Condition::Centre,
+            scalar: Affine {
+                shift: 90.0,
+                scale: 0.5,
+            },
+        };
+        let s = c.apply(&mut w).unwrap_or(f32::NAN);
+        assert!((s - 1.5).abs() < 1e-3, "standardised level {s}");
+        assert!(mean(&w).abs() < 1e-3);
+        // Normalising removes the gain: two gains give the same window.
+        let (mut a, mut b) = (pulse(0.0, 0.5), pulse(0.0, 400.0));
+        let la = Condition::NormaliseLn.apply(&mut a).unwrap_or(f32::NAN);
+        let lb = Condition::NormaliseLn.apply(&mut b).unwrap_or(f32::NAN);
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
+        assert!((lb - la - libm::logf(800.0)).abs() < 1e-4);
+        assert_eq!(Condition::Normalise.apply(&mut pulse(0.0, 3.0)), None);
+        assert!(!Condition::Normalise.has_scalar() && Condition::Centre.has_scalar());
+        let mut k = pulse(5.0, 1.0);
+        let before = k;
+        assert_eq!(Conditioning::KEEP.apply(&mut k), None);
+        assert_eq!(k, before);
     }
 
     #[test]

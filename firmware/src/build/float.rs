@@ -90,7 +90,7 @@ pub(crate) fn cnn_forward(
 }
 
 /// `host[f]` for each firmware feature index `f`: the host flattens `[c][t]` per
-/// signal, the firmware `[t][c]`.
+/// signal, the firmware `[t][c]`; the context scalars follow in both, in input order.
 pub(crate) fn feature_order(model: &FloatModel) -> Result<Vec<usize>, BuildError> {
     let mut order = Vec::new();
     let mut off = 0;
@@ -103,23 +103,35 @@ pub(crate) fn feature_order(model: &FloatModel) -> Result<Vec<usize>, BuildError
         }
         off += t_len * c_len;
     }
+    order.extend(off..off + model.scalars());
     Ok(order)
 }
 
-/// The concatenated f32 CNN features of one observation in the float model's own
-/// layout (`[channel][time]` per signal, model order): the columns of
-/// `FloatModel::projection`, or of every MADE's context layer when there is none.
-/// Host-side (export) helper, e.g. for data-aware factorisations of the context map.
-pub fn float_features(model: &FloatModel, windows: &[&[f32]]) -> Result<Vec<f32>, BuildError> {
+/// `windows` (one per input) and `scalars` (one per input that hands one) fit
+/// `model`.
+fn check_observation(
+    model: &FloatModel,
+    windows: &[&[f32]],
+    scalars: &[f32],
+) -> Result<(), BuildError> {
     if windows.len() != model.cnns.len() {
         return Err(BuildError::Infer(crate::InferError::WrongSignalCount {
             expected: model.cnns.len(),
             got: windows.len(),
         }));
     }
-    let order = feature_order(model)?;
-    let mut feats = Vec::with_capacity(order.len());
-    for (signal, (cnn, w)) in model.cnns.iter().zip(windows).enumerate() {
+    if scalars.len() != model.scalars() {
+        return Err(BuildError::Infer(crate::InferError::WrongScalarCount {
+            expected: model.scalars(),
+            got: scalars.len(),
+        }));
+    }
+    if let Some(i) = scalars.iter().position(|v| !v.is_finite()) {
+        return Err(BuildError::Infer(crate::InferError::BadScalar {
+            signal: i,
+        }));
+    }
+    for (signal, w) in windows.iter().enumerate() {
         if w.len() != WINDOW_LEN {
             return Err(BuildError::Infer(crate::InferError::WrongWindowLength {
                 signal,
@@ -127,8 +139,38 @@ pub fn float_features(model: &FloatModel, windows: &[&[f32]]) -> Result<Vec<f32>
                 got: w.len(),
             }));
         }
+        if let Some(index) = w.iter().position(|v| !v.is_finite()) {
+            return Err(BuildError::Infer(crate::InferError::NonFinite {
+                signal,
+                index,
+            }));
+        }
+    }
+    Ok(())
+}
+
+/// The concatenated f32 CNN features of one observation in the float model's own
+/// layout (`[channel][time]` per signal, model order): the columns of
+/// `FloatModel::projection`, or of every MADE's context layer when there is none.
+/// Host-side (export) helper, e.g. for data-aware factorisations of the context map.
+pub fn float_features(model: &FloatModel, windows: &[&[f32]]) -> Result<Vec<f32>, BuildError> {
+    float_features_scalars(model, windows, &[])
+}
+
+/// [`float_features`] of a model whose inputs hand context scalars: they follow the
+/// CNN features.
+pub fn float_features_scalars(
+    model: &FloatModel,
+    windows: &[&[f32]],
+    scalars: &[f32],
+) -> Result<Vec<f32>, BuildError> {
+    check_observation(model, windows, scalars)?;
+    let order = feature_order(model)?;
+    let mut feats = Vec::with_capacity(order.len());
+    for (cnn, w) in model.cnns.iter().zip(windows) {
         feats.extend(cnn_forward(cnn, w, &mut |_, _| {}));
     }
+    feats.extend_from_slice(scalars);
     let mut host = vec![0.0f32; order.len()];
     for (f, &h) in order.iter().enumerate() {
         host[h] = feats[f];
@@ -344,17 +386,20 @@ impl Prepared {
         Ok(Self { projection, mades })
     }
 
-    /// Features (firmware order) and context of one observation.
+    /// Features (firmware order, context scalars last) and context of one
+    /// observation.
     pub fn context(
         &self,
         model: &FloatModel,
         windows: &[&[f32]],
+        scalars: &[f32],
         record: &mut dyn FnMut(usize, usize, &[f32]),
     ) -> (Vec<f32>, Vec<f32>) {
         let mut feats = Vec::new();
         for (s, (cnn, w)) in model.cnns.iter().zip(windows).enumerate() {
             feats.extend(cnn_forward(cnn, w, &mut |i, v| record(s, i, v)));
         }
+        feats.extend_from_slice(scalars);
         let ctx = match &self.projection {
             Some((rows, b)) => rows
                 .iter()
@@ -434,32 +479,24 @@ pub fn float_posterior(
     n: usize,
     seed: u64,
 ) -> Result<(Vec<f32>, Vec<f32>), BuildError> {
-    if windows.len() != model.cnns.len() {
-        return Err(BuildError::Infer(crate::InferError::WrongSignalCount {
-            expected: model.cnns.len(),
-            got: windows.len(),
-        }));
-    }
-    for (signal, w) in windows.iter().enumerate() {
-        if w.len() != WINDOW_LEN {
-            return Err(BuildError::Infer(crate::InferError::WrongWindowLength {
-                signal,
-                expected: WINDOW_LEN,
-                got: w.len(),
-            }));
-        }
-        if let Some(index) = w.iter().position(|v| !v.is_finite()) {
-            return Err(BuildError::Infer(crate::InferError::NonFinite {
-                signal,
-                index,
-            }));
-        }
-    }
+    float_posterior_scalars(model, windows, &[], n, seed)
+}
+
+/// [`float_posterior`] of a model whose inputs hand context scalars (one per such
+/// input, in input order, standardised), as [`crate::Model::posterior_scalars`].
+pub fn float_posterior_scalars(
+    model: &FloatModel,
+    windows: &[&[f32]],
+    scalars: &[f32],
+    n: usize,
+    seed: u64,
+) -> Result<(Vec<f32>, Vec<f32>), BuildError> {
+    check_observation(model, windows, scalars)?;
     if n == 0 {
         return Err(BuildError::Infer(crate::InferError::NoSamples));
     }
     let prep = Prepared::new(model)?;
-    let (_, ctx) = prep.context(model, windows, &mut |_, _, _| {});
+    let (_, ctx) = prep.context(model, windows, scalars, &mut |_, _, _| {});
     let cts = prep.context_terms(&ctx);
     let d = model.flow.dim;
     let bound = model.flow.log_scale_bound;

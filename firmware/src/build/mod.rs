@@ -16,9 +16,9 @@ pub mod synthetic;
 
 use alloc::string::String;
 use alloc::vec::Vec;
-use cardiotwin_shared::{SignalConfig, SignalKind};
+use cardiotwin_shared::{Conditioning, SignalConfig, SignalKind};
 
-pub use float::{float_features, float_posterior};
+pub use float::{float_features, float_features_scalars, float_posterior, float_posterior_scalars};
 pub use quant::quantize;
 
 /// One convolution (no padding), ReLU after it.
@@ -119,6 +119,11 @@ pub struct FloatModel {
     pub signals: Vec<SignalKind>,
     /// Preprocessing per input (affine scaling included).
     pub preprocess: Vec<SignalConfig>,
+    /// Conditioning per input (between baseline removal and the affine scaling), or
+    /// empty: every input [`Conditioning::KEEP`] (a version-3 model). Each input whose
+    /// condition hands a scalar adds one context input after all CNN features, in
+    /// input order, as the host's embedding appends them.
+    pub conditioning: Vec<Conditioning>,
     /// One CNN per input.
     pub cnns: Vec<FloatCnn>,
     /// Linear projection of the concatenated features (no activation), if any.
@@ -129,11 +134,31 @@ pub struct FloatModel {
     pub biomarkers: Vec<BiomarkerSpec>,
 }
 
+impl FloatModel {
+    /// Conditioning of input `i` ([`Conditioning::KEEP`] when none is given).
+    pub fn conditioning(&self, i: usize) -> Conditioning {
+        self.conditioning
+            .get(i)
+            .copied()
+            .unwrap_or(Conditioning::KEEP)
+    }
+
+    /// Context scalars the inputs hand to the flow.
+    pub fn scalars(&self) -> usize {
+        (0..self.signals.len())
+            .filter(|&i| self.conditioning(i).condition.has_scalar())
+            .count()
+    }
+}
+
 /// Calibration data for the activation ranges.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Calibration {
     /// `[case][signal][1024]`: preprocessed f32 windows as the float CNN takes them.
     pub windows: Vec<Vec<Vec<f32>>>,
+    /// `[case][scalar]`: the standardised context scalars (empty when the model
+    /// takes none).
+    pub scalars: Vec<Vec<f32>>,
     /// `[case][dim]`: standardised true biomarkers (for the flow's ranges).
     pub theta_z: Vec<Vec<f32>>,
 }

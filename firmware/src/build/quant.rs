@@ -15,7 +15,8 @@ use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
 use super::optq::{Compensator, SecondMoment};
 use super::{BuildError, Calibration, FloatModel, QuantizeOptions, invalid};
 use crate::format::{
-    self, Biomarker, Cnn, Conv, Flow, Input, Linear, Made, MadeLayer, Payload, Requant,
+    self, Biomarker, Cnn, Conv, Extension, Flow, Input, InputConditioning, Linear, Made, MadeLayer,
+    Payload, Record, Requant,
 };
 use crate::kernels::dsp::reorder_made_row;
 use crate::kernels::requant::{FAST_MIN_SHIFT, encode, encode_min_shift};
@@ -24,6 +25,7 @@ use crate::limits::WINDOW_LEN;
 use alloc::format;
 use alloc::vec;
 use alloc::vec::Vec;
+use cardiotwin_shared::Conditioning;
 
 const ACC_ROOM: f64 = 1_073_741_824.0; // 2^30: room for |bias| and the context term
 /// OPTQ's diagonal damping, as a fraction of the mean input second moment.
@@ -261,8 +263,25 @@ pub fn quantize(
             "cnn_percentile in (0, 100] and int16_headroom ≥ 1",
         ));
     }
+    let n_scalars = model.scalars();
+    if !(model.conditioning.is_empty() || model.conditioning.len() == ns) {
+        return Err(invalid(
+            "conditioning",
+            format!(
+                "{} entries for {ns} inputs (one per input, or none)",
+                model.conditioning.len()
+            ),
+        ));
+    }
+    if n_scalars > 0 && calib.scalars.len() < cases {
+        return Err(invalid(
+            "calibration.scalars",
+            format!("{n_scalars} context scalars per case for all {cases} cases"),
+        ));
+    }
     let prep = Prepared::new(model)?;
     let keep = (65_536 / cases).clamp(64, 4096);
+    let mut scalar_max = vec![0.0f32; n_scalars];
 
     // ---- calibration: float forward passes, ranges per stage ----
     let mut cnn_ranges: Vec<Vec<Range>> = model
@@ -309,7 +328,17 @@ pub fn quantize(
                 format!("{ns} finite windows of {WINDOW_LEN}"),
             ));
         }
-        let (feats, ctx) = prep.context(model, &ws, &mut |s, i, v| {
+        let scal: &[f32] = calib.scalars.get(c).map_or(&[], |v| v.as_slice());
+        if scal.len() != n_scalars || scal.iter().any(|v| !v.is_finite()) {
+            return Err(invalid(
+                format!("calibration.scalars[{c}]"),
+                format!("{n_scalars} finite values"),
+            ));
+        }
+        for (m, v) in scalar_max.iter_mut().zip(scal) {
+            *m = m.max(v.abs());
+        }
+        let (feats, ctx) = prep.context(model, &ws, scal, &mut |s, i, v| {
             cnn_ranges[s][i].add(v, keep);
             let cnn = &model.cnns[s];
             if (opts.bias_correction || opts.error_compensation) && i < cnn.convs.len() {
@@ -465,6 +494,12 @@ pub fn quantize(
         let (t, c) = super::float::cnn_out_shape(cnn, WINDOW_LEN)?;
         fscale.extend(core::iter::repeat_n(feat_scale[s], t * c));
     }
+    // The context scalars follow, each quantised to int16 on its own scale.
+    let scalar_scale: Vec<f64> = scalar_max
+        .iter()
+        .map(|&m| floor_scale(f64::from(m) * f64::from(opts.int16_headroom), 32767.0))
+        .collect();
+    fscale.extend(&scalar_scale);
 
     // ---- projection ----
     let s_ctx = floor_scale(
@@ -724,9 +759,38 @@ pub fn quantize(
         },
         biomarkers: p_bios,
     };
-    let body = postcard::to_allocvec(&payload)
+    let mut body = postcard::to_allocvec(&payload)
         .map_err(|e| invalid("payload", format!("postcard: {e}")))?;
-    let mut out = format::header(&body).to_vec();
+    // Version 4 only when a record is needed, so every model without conditioning
+    // keeps its version-3 bytes.
+    let mut version = format::OLDEST_FORMAT_VERSION;
+    if (0..ns).any(|i| model.conditioning(i) != Conditioning::KEEP) {
+        let mut conds = heapless::Vec::new();
+        let mut next = scalar_scale.iter();
+        for i in 0..ns {
+            let c = model.conditioning(i);
+            let scalar_inv_scale = if c.condition.has_scalar() {
+                next.next().map_or(1.0, |s| (1.0 / s) as f32)
+            } else {
+                1.0
+            };
+            conds
+                .push(InputConditioning {
+                    conditioning: c,
+                    scalar_inv_scale,
+                })
+                .map_err(|_| cap("conditioning"))?;
+        }
+        let mut ext = Extension::default();
+        ext.records
+            .push(Record::Inputs(conds))
+            .map_err(|_| cap("extension.records"))?;
+        let tail = postcard::to_allocvec(&ext)
+            .map_err(|e| invalid("extension", format!("postcard: {e}")))?;
+        body.extend_from_slice(&tail);
+        version = format::FORMAT_VERSION;
+    }
+    let mut out = format::header_v(&body, version).to_vec();
     out.extend_from_slice(&body);
     crate::load(&out).map_err(BuildError::Load)?;
     Ok(out)

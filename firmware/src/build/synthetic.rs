@@ -10,7 +10,7 @@ use crate::limits::WINDOW_LEN;
 use crate::rng::Rng;
 use alloc::string::ToString;
 use alloc::vec::Vec;
-use cardiotwin_shared::{SignalConfig, SignalKind};
+use cardiotwin_shared::{Affine, Condition, Conditioning, SignalConfig, SignalKind};
 
 /// Shape of a synthetic model.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +35,28 @@ pub struct SyntheticSpec {
     pub hidden: Vec<usize>,
     /// Flow variables.
     pub dim: usize,
+    /// Inputs conditioned as a format-4 model's are ([`conditioning`]): the APW
+    /// centred with its level to the context, the PPG normalised with ln RMS to the
+    /// context, the BCG normalised.
+    pub conditioned: bool,
+}
+
+/// The conditioning of a [`SyntheticSpec::conditioned`] model's inputs (apw, ppg,
+/// bcg order): every kind of condition, two of them handing a scalar.
+pub fn conditioning(signals: usize) -> Vec<Conditioning> {
+    let scalar = Affine {
+        shift: 0.5,
+        scale: 2.0,
+    };
+    [
+        Condition::Centre,
+        Condition::NormaliseLn,
+        Condition::Normalise,
+    ]
+    .into_iter()
+    .take(signals)
+    .map(|condition| Conditioning { condition, scalar })
+    .collect()
 }
 
 impl SyntheticSpec {
@@ -52,6 +74,7 @@ impl SyntheticSpec {
             transforms: 5,
             hidden: alloc::vec![64, 64],
             dim: 13,
+            conditioned: false,
         }
     }
 
@@ -68,6 +91,7 @@ impl SyntheticSpec {
             transforms: 3,
             hidden: alloc::vec![24, 24],
             dim: 5,
+            conditioned: false,
         }
     }
 }
@@ -166,7 +190,16 @@ pub fn model(spec: &SyntheticSpec, seed: u64) -> FloatModel {
         let (t, c) = super::float::cnn_out_shape(&probe, WINDOW_LEN).unwrap_or((1, 1));
         t * c
     };
-    let features = per * spec.signals;
+    let conditioning = if spec.conditioned {
+        conditioning(spec.signals)
+    } else {
+        Vec::new()
+    };
+    let scalars = conditioning
+        .iter()
+        .filter(|c| c.condition.has_scalar())
+        .count();
+    let features = per * spec.signals + scalars;
     let projection = spec.context.map(|c| dense(&mut rng, features, c));
     let ctx = spec.context.unwrap_or(features);
     let d = spec.dim;
@@ -227,6 +260,7 @@ pub fn model(spec: &SyntheticSpec, seed: u64) -> FloatModel {
             .iter()
             .map(|&k| SignalConfig::default_for(k))
             .collect(),
+        conditioning,
         signals,
         cnns,
         projection,
@@ -267,5 +301,15 @@ pub fn calibration(model: &FloatModel, cases: usize, seed: u64) -> Calibration {
         theta_z: (0..cases)
             .map(|_| (0..model.flow.dim).map(|_| rng.normal()).collect())
             .collect(),
+        scalars: (0..cases)
+            .map(|c| scalars(model, c as u64 ^ seed))
+            .collect(),
     }
+}
+
+/// One synthetic observation's standardised context scalars (empty when `model`
+/// takes none).
+pub fn scalars(model: &FloatModel, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed ^ 0x5CA1);
+    (0..model.scalars()).map(|_| rng.normal()).collect()
 }

@@ -12,9 +12,15 @@
 //! Biomarkers are standardised with the model's scaler; a biomarker constant over the
 //! training set gets a standard-normal value per (record, biomarker), as the trainer
 //! feeds it (see `npe::train::TrainData`).
+//!
+//! Windows are made under the model's input contract, with its context scalars. A
+//! model trained through the measurement model (`[measurement] model = "sensor"`) is
+//! calibrated on sensor windows too, one sensor per case drawn from (`seed`, record),
+//! so the activation ranges cover the noise, gains and wander it was trained on.
 
 use crate::npe::Posterior;
 use crate::npe::data::{Records, Split, load_records};
+use crate::npe::measurement::draw_all;
 use crate::npe::rng::Rng;
 use anyhow::{Result, bail};
 use cardiotwin_firmware::build::Calibration;
@@ -28,6 +34,8 @@ const CASE_STREAM: u64 = 0xCA11;
 const OFFSET_STREAM: u64 = 0xCA12;
 /// Stream label of the targets of constant biomarkers.
 const CONSTANT_STREAM: u64 = 0xCA13;
+/// Stream label of the calibration sensors (measurement-model runs).
+const SENSOR_STREAM: u64 = 0xCA14;
 
 /// What the calibration set is made of (for the model card).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,20 +127,38 @@ pub fn calibration_from_records(
         .iter()
         .map(|s| records.slot(s.signal_kind()?))
         .collect::<Result<Vec<_>>>()?;
+    let contract = meta.config.data.contract;
+    let kinds = model_kinds(post)?;
+    let sensor_seed = (!meta.config.measurement.is_off())
+        .then(|| Rng::derived(&[seed, SENSOR_STREAM]).next_u64());
     let mut windows = Vec::with_capacity(rows.len());
+    let mut scalars = Vec::with_capacity(rows.len());
     let mut theta_z = Vec::with_capacity(rows.len());
     let mut offsets = Vec::with_capacity(rows.len());
     let mut z = vec![0.0f64; d];
     for &r in rows {
         let index = records.index[r];
         let offset = Rng::derived(&[seed, OFFSET_STREAM, index]).below(records.max_offset + 1);
+        let sensors = sensor_seed.map(|ss| draw_all(&meta.config.measurement, &kinds, ss, index));
         let mut case = Vec::with_capacity(slots.len());
-        for (s, &slot) in meta.signals.iter().zip(&slots) {
+        let mut case_scalars = Vec::new();
+        for (j, (s, &slot)) in meta.signals.iter().zip(&slots).enumerate() {
             let mut w = vec![0.0f32; WINDOW_LEN];
-            records.window(slot, r, offset, s.affine.into(), &mut w)?;
+            let v = records.window_as(
+                slot,
+                r,
+                offset,
+                &contract,
+                s.affine.into(),
+                s.scalar.map(Into::into),
+                sensors.as_ref().map(|d| &d[j]),
+                &mut w,
+            )?;
+            case_scalars.extend(v);
             case.push(w);
         }
         windows.push(case);
+        scalars.push(case_scalars);
         scaler.to_z(records.theta(r), &mut z);
         theta_z.push(
             (0..d)
@@ -148,7 +174,11 @@ pub fn calibration_from_records(
         offsets.push(offset);
     }
     Ok(CalibrationSet {
-        calibration: Calibration { windows, theta_z },
+        calibration: Calibration {
+            windows,
+            scalars,
+            theta_z,
+        },
         info: CalibrationInfo {
             requested: rows.len(),
             cases: rows.len(),

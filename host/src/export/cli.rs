@@ -306,6 +306,12 @@ pub fn case_windows(obs: &Observations, i: usize) -> Vec<&[f32]> {
         .collect()
 }
 
+/// Context scalars of case `i` of `obs` (empty for a model that takes none).
+pub fn case_scalars(obs: &Observations, i: usize) -> &[f32] {
+    let per = obs.scalars.len() / obs.n.max(1);
+    obs.scalars.get(i * per..(i + 1) * per).unwrap_or(&[])
+}
+
 /// `n` draws per case of `obs` from the f32 reference (`build::float_posterior`).
 pub fn float_draws(
     fm: &FloatModel,
@@ -317,8 +323,14 @@ pub fn float_draws(
     (0..obs.n)
         .into_par_iter()
         .map(|i| {
-            let r = build::float_posterior(fm, &case_windows(obs, i), n, case_seed(seed, i))
-                .map_err(|e| anyhow::anyhow!("f32 posterior of test case {i}: {e}"));
+            let r = build::float_posterior_scalars(
+                fm,
+                &case_windows(obs, i),
+                case_scalars(obs, i),
+                n,
+                case_seed(seed, i),
+            )
+            .map_err(|e| anyhow::anyhow!("f32 posterior of test case {i}: {e}"));
             bar.inc(1);
             r
         })
@@ -345,8 +357,9 @@ pub fn quant_draws(
                 let mut th = vec![0.0f32; n * d];
                 let mut lq = vec![0.0f32; n];
                 model
-                    .posterior(
+                    .posterior_scalars(
                         &case_windows(obs, i),
+                        case_scalars(obs, i),
                         n,
                         case_seed(seed, i),
                         scratch,
@@ -361,14 +374,17 @@ pub fn quant_draws(
         .collect()
 }
 
-/// The f32 CNN features (`build::float_features`) of calibration cases
-/// `[case][signal][window]`.
-fn features_of(fm: &FloatModel, windows: &[Vec<Vec<f32>>]) -> Result<Vec<Vec<f32>>> {
-    windows
+/// The f32 CNN features and context scalars (`build::float_features_scalars`) of
+/// calibration cases.
+fn features_of(fm: &FloatModel, cal: &build::Calibration) -> Result<Vec<Vec<f32>>> {
+    cal.windows
         .par_iter()
-        .map(|case| {
+        .enumerate()
+        .map(|(c, case)| {
             let w: Vec<&[f32]> = case.iter().map(|v| v.as_slice()).collect();
-            build::float_features(fm, &w).map_err(|e| anyhow::anyhow!("f32 features: {e}"))
+            let s = cal.scalars.get(c).map_or(&[][..], |v| v.as_slice());
+            build::float_features_scalars(fm, &w, s)
+                .map_err(|e| anyhow::anyhow!("f32 features: {e}"))
         })
         .collect()
 }
@@ -452,14 +468,6 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let dataset = run_dataset(run, &info, opts.dataset.as_deref())?;
     let post = Posterior::load(&dir)?;
     let meta = post.meta().clone();
-    if !meta.config.data.contract.is_default() {
-        bail!(
-            "{}: the model takes its windows under input contract {:?}; `.ctm` format {} carries only the default contract (windows, no context scalars), so it cannot be exported yet",
-            dir.display(),
-            meta.config.data.contract,
-            cardiotwin_firmware::format::FORMAT_VERSION
-        );
-    }
     let fm = float_model(&post).with_context(|| format!("converting {}", dir.display()))?;
 
     // Calibration on the training split only.
@@ -479,7 +487,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     // The model that is quantised: the trained one, or its low-rank factorisation.
     let factor = match opts.context_rank {
         Some(rank) => {
-            let feats = features_of(&fm, &cal.calibration.windows)?;
+            let feats = features_of(&fm, &cal.calibration)?;
             let f = lowrank::factorise(&fm, &feats, rank, opts.context_balance)
                 .with_context(|| format!("factorising the context map of {}", dir.display()))?;
             eprintln!(
@@ -520,10 +528,16 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let obs = post.observations(&records, &rows, offset)?;
     let mut low_rank = match &factor {
         Some(f) => {
-            let held: Vec<Vec<&[f32]>> = (0..obs.n).map(|i| case_windows(&obs, i)).collect();
-            let feats = held
-                .par_iter()
-                .map(|w| build::float_features(&fm, w).map_err(|e| anyhow::anyhow!("{e}")))
+            let feats = (0..obs.n)
+                .into_par_iter()
+                .map(|i| {
+                    build::float_features_scalars(
+                        &fm,
+                        &case_windows(&obs, i),
+                        case_scalars(&obs, i),
+                    )
+                    .map_err(|e| anyhow::anyhow!("{e}"))
+                })
                 .collect::<Result<Vec<_>>>()?;
             let mut info = f.info.clone();
             info.held_out_retained = Some(f.retained_on(&feats)?);

@@ -6,7 +6,8 @@
 //! and concatenated in the model's signal order, MADE outputs μ then the raw
 //! log-scales, permutations `x'_j = x_{perm[j]}` between transforms. The
 //! preprocessing of each input is what the device runs (`Posterior::signal_configs`),
-//! the biomarker de-standardisation the model's scaler.
+//! its conditioning the model's input contract (none for the default contract, so the
+//! export stays `.ctm` format 3), the biomarker de-standardisation the model's scaler.
 
 use crate::npe::config::Activation;
 use crate::npe::embedding::CnnWeights;
@@ -50,6 +51,7 @@ pub fn float_model_from(
             bail!("biomarker '{name}' has an unusable standardisation");
         }
     }
+    let conditioning = crate::npe::posterior::conditionings(meta)?;
     let transforms = w
         .flow
         .transforms
@@ -60,6 +62,7 @@ pub fn float_model_from(
     Ok(FloatModel {
         signals: inputs.iter().map(|(k, _)| *k).collect(),
         preprocess: inputs.iter().map(|(_, c)| *c).collect(),
+        conditioning,
         cnns: w.embedding.cnns.iter().map(cnn).collect(),
         projection: w.embedding.projection.as_ref().map(dense),
         flow: FloatFlow {

@@ -17,12 +17,14 @@
 //!   context (useful only where the gain is known).
 //!
 //! Every operation is the shared crate's ([`cardiotwin_shared::window`]), in the
-//! order baseline removal → centring or normalisation → affine scaling, so a device
-//! can run it bit for bit.
+//! order baseline removal → centring or normalisation ([`Condition`]) → affine
+//! scaling, so a device can run it bit for bit: a `.ctm` of format 4 carries each
+//! input's [`Conditioning`] ([`InputContract::conditioning`]) and the device's
+//! preprocessing applies it.
 
 use anyhow::{Result, bail};
-use cardiotwin_shared::window::{apply_affine, ln_amplitude, mean, normalise_rms, remove_baseline};
-use cardiotwin_shared::{Affine, Baseline, SignalConfig, SignalKind};
+use cardiotwin_shared::window::{apply_affine, remove_baseline};
+use cardiotwin_shared::{Affine, Baseline, Condition, Conditioning, SignalConfig, SignalKind};
 use serde::{Deserialize, Serialize};
 
 /// Where the APW's level (window mean, mmHg) goes.
@@ -87,31 +89,44 @@ impl InputContract {
         })
     }
 
+    /// The shared crate's condition for `kind` under this contract.
+    pub fn condition_of(&self, kind: SignalKind) -> Condition {
+        match kind {
+            SignalKind::Apw => match self.apw_level {
+                ApwLevel::Window => Condition::Keep,
+                ApwLevel::Context => Condition::Centre,
+            },
+            SignalKind::Ppg | SignalKind::Bcg => match self.amplitude {
+                Amplitude::Window => Condition::Keep,
+                Amplitude::Normalised => Condition::Normalise,
+                Amplitude::Context => Condition::NormaliseLn,
+            },
+        }
+    }
+
+    /// `kind`'s conditioning as the device runs it: the condition and the model's
+    /// standardisation of its scalar (identity when it hands none).
+    pub fn conditioning(&self, kind: SignalKind, scalar_affine: Option<Affine>) -> Conditioning {
+        Conditioning {
+            condition: self.condition_of(kind),
+            scalar: scalar_affine.unwrap_or(Affine::IDENTITY),
+        }
+    }
+
     /// Conditions a band-limited window of `kind` in place, before the affine scaling:
     /// the signal's baseline removal, then centring or RMS normalisation. Returns the
     /// scalar for the context (unscaled), or `None` if `kind` hands none.
     pub fn condition(&self, kind: SignalKind, w: &mut [f32]) -> Option<f32> {
-        remove_baseline(w, SignalConfig::default_for(kind).baseline);
-        match kind {
-            SignalKind::Apw => match self.apw_level {
-                ApwLevel::Window => None,
-                ApwLevel::Context => {
-                    let level = mean(w);
-                    remove_baseline(w, Baseline::Mean);
-                    Some(level)
-                }
-            },
-            SignalKind::Ppg | SignalKind::Bcg => match self.amplitude {
-                Amplitude::Window => None,
-                Amplitude::Normalised | Amplitude::Context => {
-                    // The PPG and BCG defaults remove the mean already; normalising
-                    // assumes a centred window.
-                    debug_assert_ne!(SignalConfig::default_for(kind).baseline, Baseline::None);
-                    let r = normalise_rms(w);
-                    (self.amplitude == Amplitude::Context).then(|| ln_amplitude(r))
-                }
-            },
-        }
+        let baseline = SignalConfig::default_for(kind).baseline;
+        remove_baseline(w, baseline);
+        let c = self.condition_of(kind);
+        // The PPG and BCG defaults remove the mean already; normalising assumes a
+        // centred window.
+        debug_assert!(
+            !matches!(c, Condition::Normalise | Condition::NormaliseLn)
+                || baseline != Baseline::None
+        );
+        c.apply(w)
     }
 
     /// [`Self::condition`] then the affine scaling: the model's window, and the scalar
@@ -139,6 +154,7 @@ impl InputContract {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cardiotwin_shared::window::mean;
 
     fn pulse(level: f32, amp: f32) -> Vec<f32> {
         (0..1024)

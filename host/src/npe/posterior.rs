@@ -14,7 +14,7 @@ use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use cardiotwin_shared::pipeline::Preprocessor;
-use cardiotwin_shared::{Affine, Baseline, SignalConfig, SignalKind, WINDOW_LEN};
+use cardiotwin_shared::{Affine, Conditioning, SignalConfig, SignalKind, WINDOW_LEN};
 use std::path::Path;
 
 const SAMPLE_STREAM: u64 = 0x5A3B;
@@ -193,6 +193,11 @@ impl Posterior {
             .collect()
     }
 
+    /// The conditioning of each input as the device runs it ([`conditionings`]).
+    pub fn conditionings(&self) -> Result<Vec<Conditioning>> {
+        conditionings(&self.meta)
+    }
+
     /// Context scalars the model takes per observation.
     pub fn n_scalars(&self) -> usize {
         self.meta.n_scalars()
@@ -267,21 +272,17 @@ impl Posterior {
                 missing.push(kind.name());
                 continue;
             };
-            // The band-limited window (with the device's input checks), then the
-            // contract's conditioning and the model's scaling: for the default
-            // contract exactly the device's `finish_window`.
-            let band_only = SignalConfig {
-                baseline: Baseline::None,
-                affine: Affine::IDENTITY,
-                ..device_config(kind, Affine::from(s.affine))
-            };
-            let pre = Preprocessor::new(*rate, &band_only)
-                .map_err(|e| anyhow::anyhow!("{} at {rate} Hz: {e:?}", kind.name()))?;
+            // Exactly the device's preprocessing: the band-limited window (with the
+            // device's input checks), the contract's conditioning, the model's scaling.
+            let cond = contract.conditioning(kind, s.scalar.map(Into::into));
+            let pre = Preprocessor::new(*rate, &device_config(kind, Affine::from(s.affine)))
+                .map_err(|e| anyhow::anyhow!("{} at {rate} Hz: {e:?}", kind.name()))?
+                .with_conditioning(&cond);
             let mut w = vec![0.0f32; WINDOW_LEN];
-            pre.window(data, offset, &mut w)
+            let report = pre
+                .window(data, offset, &mut w)
                 .map_err(|e| anyhow::anyhow!("{} window at offset {offset}: {e:?}", kind.name()))?;
-            let v = contract.finish(kind, &mut w, s.affine.into(), s.scalar.map(Into::into))?;
-            scalars.extend(v);
+            scalars.extend(report.scalar);
             windows.push(w);
         }
         if !missing.is_empty() {
@@ -547,4 +548,18 @@ impl Posterior {
         }
         Ok(out)
     }
+}
+
+/// The conditioning of each input of the model `meta` describes (model order), as
+/// the device runs it: empty for the default contract (a version-3 `.ctm`), one per
+/// input otherwise.
+pub fn conditionings(meta: &ModelMeta) -> Result<Vec<Conditioning>> {
+    let contract = meta.config.data.contract;
+    if contract.is_default() {
+        return Ok(Vec::new());
+    }
+    meta.signals
+        .iter()
+        .map(|s| Ok(contract.conditioning(s.signal_kind()?, s.scalar.map(Into::into))))
+        .collect()
 }

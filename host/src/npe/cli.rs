@@ -11,11 +11,18 @@
 //! ```
 //! Rerunning the same command resumes: finished models are kept, interrupted ones
 //! continue from their checkpoint.
+//!
+//! The tasks of a job array may share one run directory (`--shard K/M`: task K trains
+//! the models `i % M == K`). Each task writes the same `run.json`, `config.toml` and
+//! `split.json` (same bytes, each written to its own temporary name and renamed into
+//! place), its models' directories only, and `metrics.json` as the union of every
+//! finished model found in the directory, so that the directory ends up as a single
+//! process would have left it.
 
 use super::config::{Combo, NpeConfig};
 use super::data::{Split, read_manifest};
-use super::train::{TrainData, TrainOptions, TrainOutcome, train_model};
-use crate::util::atomic_write_path;
+use super::train::{TrainData, TrainOptions, TrainOutcome, files, train_model};
+use crate::dataset::manifest::Job;
 use anyhow::{Context, Result, anyhow, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
@@ -55,6 +62,27 @@ pub struct TrainArgs {
     /// the threads).
     #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
+    /// This task's part of a job array, K/M (0-based K): the models i with i % M == K,
+    /// counting combination by combination and seed by seed in the order of the report.
+    /// Every task writes the same run-level files into the shared `--out`.
+    #[arg(long, value_parser = parse_shard, default_value = "0/1")]
+    pub shard: Job,
+}
+
+fn parse_shard(s: &str) -> Result<Job, String> {
+    let (k, m) = s
+        .split_once('/')
+        .ok_or_else(|| format!("'{s}' is not K/M"))?;
+    let index = k
+        .parse::<u64>()
+        .map_err(|_| format!("'{k}' in --shard is not a number"))?;
+    let count = m
+        .parse::<u64>()
+        .map_err(|_| format!("'{m}' in --shard is not a number"))?;
+    if count == 0 || index >= count {
+        return Err(format!("--shard {s}: need 0 <= K < M"));
+    }
+    Ok(Job { index, count })
 }
 
 /// `run.json`.
@@ -109,13 +137,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         bail!("--seeds must be at least 1");
     }
     let combo_epochs = parse_combo_epochs(&args.combo_epochs)?;
-    let outcomes = train_run(
+    let outcomes = train_run_part(
         &args.dataset,
         &RunModels {
             combos: &combos,
             seeds: args.seeds,
             combo_epochs: &combo_epochs,
         },
+        args.shard,
         &cfg,
         &args.out,
         !args.quiet,
@@ -152,6 +181,141 @@ pub struct RunModels<'a> {
     pub combo_epochs: &'a BTreeMap<String, usize>,
 }
 
+/// Writes `bytes` to `path` so that several processes (the tasks of a job array,
+/// perhaps on several hosts of a shared file system) may write the same file at once:
+/// each writes a temporary file of its own, fsyncs it and renames it into place, so a
+/// reader sees one whole version. ([`crate::util::atomic_write`]'s fixed temporary name
+/// would let two writers truncate each other's file.)
+fn write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SERIAL: AtomicU64 = AtomicU64::new(0);
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .with_context(|| format!("{} has no file name", path.display()))?;
+    // The pid tells processes on one host apart, the clock and the random hasher key
+    // those of different hosts.
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let salt = {
+        use std::hash::{BuildHasher, Hasher};
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u128(nanos);
+        h.finish()
+    };
+    let tmp = dir.join(format!(
+        ".tmp-{name}.{}-{}-{salt:016x}",
+        std::process::id(),
+        SERIAL.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        f.sync_all()
+            .with_context(|| format!("cannot sync {}", tmp.display()))?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// The run's `metrics.json`: combination → `seed<k>` → training outcome of every model
+/// of `run_models` whose training has finished (weights and `metrics.json` in its
+/// directory), whichever process trained it. Each outcome is its model's own
+/// `metrics.json` text, not a re-serialised parse of it (serde_json does not read every
+/// float back exactly), so a model trained by another task reads as if trained here.
+fn run_metrics(run: &Path, run_models: &[(&Combo, u64)], base_seed: u64) -> Result<String> {
+    let mut texts: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
+    for &(combo, k) in run_models {
+        let dir = model_dir(run, combo, k);
+        let path = dir.join(files::METRICS);
+        if !(path.is_file() && dir.join(files::WEIGHTS).is_file()) {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        // Checked as a JSON value, not a TrainOutcome: a loss that was NaN is null there.
+        let o: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not valid JSON", path.display()))?;
+        let seed = base_seed + k;
+        if o.get("combo") != Some(&serde_json::to_value(combo)?)
+            || o.get("seed").and_then(|s| s.as_u64()) != Some(seed)
+        {
+            bail!(
+                "{} is not the outcome of {combo} seed {seed}; use a new run directory",
+                path.display()
+            );
+        }
+        texts
+            .entry(combo.name())
+            .or_default()
+            .insert(format!("seed{k}"), text.trim_end().to_string());
+    }
+    Ok(nest_pretty(&texts))
+}
+
+/// `serde_json::to_string_pretty` of a two-level map of pretty-printed JSON values,
+/// from their texts, with a final newline: the value texts are nested two levels deep,
+/// which indents every line after their first by four spaces.
+fn nest_pretty(texts: &BTreeMap<String, BTreeMap<String, String>>) -> String {
+    fn key(k: &str) -> String {
+        serde_json::to_string(k).unwrap_or_else(|_| format!("\"{k}\""))
+    }
+    if texts.is_empty() {
+        return "{}\n".to_string();
+    }
+    let outer: Vec<String> = texts
+        .iter()
+        .map(|(combo, seeds)| {
+            let inner: Vec<String> = seeds
+                .iter()
+                .map(|(seed, v)| format!("    {}: {}", key(seed), v.replace('\n', "\n    ")))
+                .collect();
+            format!("  {}: {{\n{}\n  }}", key(combo), inner.join(",\n"))
+        })
+        .collect();
+    format!("{{\n{}\n}}\n", outer.join(",\n"))
+}
+
+/// Rewrites the run's `metrics.json` from the models finished so far, and again while
+/// the directory changes under it: a task that finished meanwhile may have written an
+/// older union after this one's, but every task rereads after its own write, so the
+/// last writer's file holds every model finished before it.
+fn write_run_metrics(
+    path: &Path,
+    run: &Path,
+    run_models: &[(&Combo, u64)],
+    base_seed: u64,
+) -> Result<()> {
+    let mut text = run_metrics(run, run_models, base_seed)?;
+    for _ in 0..=run_models.len() {
+        write_shared(path, text.as_bytes())?;
+        let now = run_metrics(run, run_models, base_seed)?;
+        if now == text {
+            break;
+        }
+        text = now;
+    }
+    Ok(())
+}
+
 /// Parses `--combo-epochs` (`COMBO=N,COMBO=N`, empty for none) into combination name
 /// → epoch cap.
 pub fn parse_combo_epochs(text: &str) -> Result<BTreeMap<String, usize>> {
@@ -179,6 +343,23 @@ pub fn train_run(
     progress: bool,
     jobs: usize,
 ) -> Result<Vec<TrainOutcome>> {
+    let whole = Job { index: 0, count: 1 };
+    train_run_part(dataset, models, whole, cfg, out, progress, jobs)
+}
+
+/// [`train_run`] of one part of a job array: only the models `i % part.count ==
+/// part.index` (in the report's order) are trained and returned, while the run-level
+/// files describe the whole run, so the parts, run one after another or at once, leave
+/// the directory a single [`train_run`] would.
+pub fn train_run_part(
+    dataset: &Path,
+    models: &RunModels,
+    part: Job,
+    cfg: &NpeConfig,
+    out: &Path,
+    progress: bool,
+    jobs: usize,
+) -> Result<Vec<TrainOutcome>> {
     let RunModels {
         combos,
         seeds,
@@ -189,6 +370,19 @@ pub fn train_run(
         .find(|name| !combos.iter().any(|c| &c.name() == *name))
     {
         bail!("epoch cap for {name}, which this run does not train");
+    }
+    let n_models = combos.len() as u64 * seeds;
+    if part.count == 0 || part.index >= part.count {
+        bail!("--shard {}/{}: need 0 <= K < M", part.index, part.count);
+    }
+    if part.count > n_models {
+        bail!(
+            "--shard {}/{}: this run has only {n_models} models ({} combinations × {seeds} seeds), so at most {n_models} parts (a job array of --array=0-{})",
+            part.index,
+            part.count,
+            combos.len(),
+            n_models.saturating_sub(1)
+        );
     }
     let m = read_manifest(dataset)?;
     if !m.complete() {
@@ -217,7 +411,8 @@ pub fn train_run(
         if let Some(n) = cfg.data.train_limit {
             s = s.with_train_limit(n, cfg.data.split_seed);
         }
-        s.write(&split_path)?;
+        // Not `Split::write`: the tasks of an array may all write it at once.
+        write_shared(&split_path, serde_json::to_string(&s)?.as_bytes())?;
         s
     };
     if let Some(n) = cfg.data.train_limit
@@ -265,11 +460,11 @@ pub fn train_run(
             );
         }
     }
-    atomic_write_path(
+    write_shared(
         &run_json,
         (serde_json::to_string_pretty(&info)? + "\n").as_bytes(),
     )?;
-    atomic_write_path(&out.join("config.toml"), cfg.to_toml()?.as_bytes())?;
+    write_shared(&out.join("config.toml"), cfg.to_toml()?.as_bytes())?;
     eprintln!(
         "train: {} training / {} validation records ({} test held out; {} failed simulations and {} preprocessing rejects excluded)",
         info.n_train,
@@ -286,9 +481,15 @@ pub fn train_run(
     };
     // Models in the order reported; trained costliest first (signals × epochs: an epoch
     // costs about the same per signal) so that parallel jobs finish together.
-    let models: Vec<(&Combo, u64)> = combos
+    let run_models: Vec<(&Combo, u64)> = combos
         .iter()
         .flat_map(|c| (0..seeds).map(move |k| (c, k)))
+        .collect();
+    let models: Vec<(&Combo, u64)> = run_models
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i as u64 % part.count == part.index)
+        .map(|(_, m)| *m)
         .collect();
     let epochs_of = |c: &Combo| {
         combo_epochs
@@ -306,8 +507,7 @@ pub fn train_run(
     let next = std::sync::Mutex::new(queue.into_iter());
     let results: std::sync::Mutex<Vec<Option<Result<TrainOutcome>>>> =
         std::sync::Mutex::new((0..models.len()).map(|_| None).collect());
-    let summary: std::sync::Mutex<BTreeMap<String, BTreeMap<String, TrainOutcome>>> =
-        std::sync::Mutex::new(BTreeMap::new());
+    let summary = std::sync::Mutex::new(());
     let metrics_path = out.join("metrics.json");
     let worker = || -> Result<()> {
         // Each job gets its own share of the cores: burn's CPU kernels parallelise
@@ -343,14 +543,8 @@ pub fn train_run(
                     Some(b) if progress => b.suspend(|| eprintln!("{line}")),
                     _ => eprintln!("{line}"),
                 }
-                let mut sum = summary.lock().map_err(|_| anyhow!("summary poisoned"))?;
-                sum.entry(combo.name())
-                    .or_default()
-                    .insert(format!("seed{k}"), o.clone());
-                atomic_write_path(
-                    &metrics_path,
-                    (serde_json::to_string_pretty(&*sum)? + "\n").as_bytes(),
-                )?;
+                let _one_writer = summary.lock().map_err(|_| anyhow!("summary poisoned"))?;
+                write_run_metrics(&metrics_path, out, &run_models, cfg.train.seed)?;
             }
             let failed = r.is_err();
             results.lock().map_err(|_| anyhow!("results poisoned"))?[i] = Some(r);
@@ -382,6 +576,52 @@ pub fn train_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nested_texts_print_as_serde_json_prints_the_map() {
+        let value = |x: f64| {
+            serde_json::json!({
+                "combo": "apw+bcg",
+                "loss": x,
+                "early": true,
+                "params": { "flow": 12, "embedding": { "cnn": [1, 2, 3] } },
+                "empty": [],
+                "none": {}
+            })
+        };
+        let mut map: BTreeMap<String, BTreeMap<String, serde_json::Value>> = BTreeMap::new();
+        let mut texts: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
+        assert_eq!(
+            nest_pretty(&texts),
+            serde_json::to_string_pretty(&map).unwrap() + "\n"
+        );
+        for (combo, seed, x) in [
+            ("ppg", "seed0", 0.1),
+            ("ppg", "seed10", -1.0e-7),
+            ("ppg", "seed2", 3.0),
+            ("apw+bcg", "seed0", f64::MAX),
+        ] {
+            map.entry(combo.into())
+                .or_default()
+                .insert(seed.into(), value(x));
+            texts.entry(combo.into()).or_default().insert(
+                seed.into(),
+                serde_json::to_string_pretty(&value(x)).unwrap(),
+            );
+        }
+        assert_eq!(
+            nest_pretty(&texts),
+            serde_json::to_string_pretty(&map).unwrap() + "\n"
+        );
+    }
+
+    #[test]
+    fn shard_parse_refuses_bad_parts() {
+        assert_eq!(parse_shard("2/7"), Ok(Job { index: 2, count: 7 }));
+        for bad in ["7/7", "0/0", "1", "a/2", "1/b"] {
+            assert!(parse_shard(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn combo_epochs_parse_and_name_bad_items() {

@@ -6,8 +6,9 @@
 //! ([`Le`]); lists have fixed capacities ([`crate::limits`]).
 //!
 //! Version 4 is the version-3 payload followed by an [`Extension`]: a list of tagged
-//! records (today one, [`Record::Inputs`]: each input's window conditioning and the
-//! int16 quantiser of the scalar it hands to the flow's context). A version-3 file
+//! records ([`Record::Inputs`]: each input's window conditioning and the
+//! int16 quantiser of the scalar it hands to the flow's context; [`Record::Bounds`]:
+//! the bounds every posterior draw must stay inside). A version-3 file
 //! has no extension and loads as it always did; the exporter writes version 3
 //! whenever no record is needed, so older models and their digests stay valid. A new
 //! record kind is a new variant at the end: files written before it still decode.
@@ -293,12 +294,27 @@ impl InputConditioning {
     };
 }
 
-/// One record of the format-4 extension.
+/// Hard bounds on one biomarker's posterior draws, physical units: a draw outside
+/// the bounds of any biomarker is rejected and drawn again.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bound {
+    /// Lowest value a draw may take.
+    pub lo: f32,
+    /// Highest value a draw may take.
+    pub hi: f32,
+}
+
+/// One record of the format-4 extension (the loader decodes the records by their
+/// variant index, `crate::model`'s `TAG_*`: keep the order, append new kinds).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Record {
     /// Per input (model order): its conditioning. The scalars go to the
     /// concatenated features after every CNN's features, in input order.
     Inputs(Vec<InputConditioning, MAX_SIGNALS>),
+    /// Per biomarker (flow order): the bounds its draws must stay inside (the
+    /// prior's support for a prior parameter, the training range widened by a
+    /// margin for the others).
+    Bounds(Vec<Bound, MAX_DIM>),
 }
 
 /// The format-4 extension after the version-3 payload.

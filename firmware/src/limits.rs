@@ -37,6 +37,10 @@ pub const MAX_TRANSFORMS: usize = 8;
 pub const MAX_MADE_LAYERS: usize = 4;
 /// Units of any MADE hidden layer.
 pub const MAX_HIDDEN: usize = 256;
+/// Draws per kept posterior sample before a model with bounds gives up
+/// ([`crate::InferError::OutsideBounds`]): an acceptance rate below 1/16 means the
+/// posterior lies mostly outside what the model was trained on.
+pub const MAX_DRAWS_PER_SAMPLE: usize = 16;
 /// Records in a format-4 extension.
 pub const MAX_RECORDS: usize = 4;
 /// Bytes of a biomarker name or unit.

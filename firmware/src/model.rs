@@ -4,7 +4,7 @@
 //! inference code can never index out of bounds or overflow on a model that loaded.
 
 use crate::format::{
-    self, Cnn, Conv, Extension, InputConditioning, Linear, MadeLayer, Payload, Record, Requant,
+    self, Bound, Cnn, Conv, InputConditioning, Linear, MadeLayer, Payload, Requant,
 };
 use crate::kernels::requant::FAST_MIN_SHIFT;
 use crate::le::Le;
@@ -106,6 +106,7 @@ pub struct Model<'a> {
     pub(crate) p: Payload<'a>,
     version: u16,
     cond: heapless::Vec<InputConditioning, MAX_SIGNALS>,
+    bounds: heapless::Vec<Bound, MAX_DIM>,
     kinds: heapless::Vec<SignalKind, MAX_SIGNALS>,
     per_signal: heapless::Vec<usize, MAX_SIGNALS>,
     scalars: usize,
@@ -844,6 +845,7 @@ fn empty_in_writes_every_field(m: Model<'_>) {
             },
         version: _,
         cond: _,
+        bounds: _,
         kinds: _,
         per_signal: _,
         scalars: _,
@@ -874,6 +876,7 @@ fn empty_in<'s, 'a>(slot: &'s mut MaybeUninit<Model<'a>>) -> &'s mut Model<'a> {
         addr_of_mut!((*m).p.biomarkers).write(heapless::Vec::new());
         addr_of_mut!((*m).version).write(0);
         addr_of_mut!((*m).cond).write(heapless::Vec::new());
+        addr_of_mut!((*m).bounds).write(heapless::Vec::new());
         addr_of_mut!((*m).kinds).write(heapless::Vec::new());
         addr_of_mut!((*m).per_signal).write(heapless::Vec::new());
         addr_of_mut!((*m).scalars).write(0);
@@ -913,27 +916,92 @@ pub fn parse_payload_into<'a, 's>(
     Ok(m)
 }
 
-/// The format-4 extension's records applied to `m` (each kind at most once).
-fn apply_extension(ext: &Extension, m: &mut Model<'_>) -> Result<(), LoadError> {
-    let mut inputs = false;
-    for r in &ext.records {
-        match r {
-            Record::Inputs(c) => {
+/// Record tags of the format-4 extension (postcard's variant indices of
+/// [`crate::format::Record`], in declaration order).
+const TAG_INPUTS: u32 = 0;
+const TAG_BOUNDS: u32 = 1;
+
+/// The format-4 extension ([`crate::format::Extension`]) decoded from `de` straight into `m`, record
+/// by record (postcard writes the list length, then per record its variant index and
+/// its list, length first), element by element: the derived visitor of the whole
+/// extension would cost ~4 KB of flash, a generic list decoder ~1 KB per type.
+/// Each record kind at most once; an unknown kind is refused.
+fn decode_extension<'a>(de: &mut De<'a>, m: &mut Model<'a>) -> Result<(), LoadError> {
+    let mut records = 0u32;
+    field(de, &mut records)?;
+    check(
+        (1..=MAX_RECORDS as u32).contains(&records),
+        "extension.records",
+        "1..=4 records (a model without one is version 3)",
+    )?;
+    let (mut inputs, mut bounds) = (false, false);
+    for _ in 0..records {
+        let mut tag = 0u32;
+        field(de, &mut tag)?;
+        match tag {
+            TAG_INPUTS => {
                 check(
                     !inputs,
                     "extension.records",
                     "each record kind at most once",
                 )?;
                 inputs = true;
-                m.cond = c.clone();
+                let mut n = 0u32;
+                field(de, &mut n)?;
+                check(
+                    n as usize <= MAX_SIGNALS,
+                    "extension.inputs",
+                    "at most 3 inputs",
+                )?;
+                m.cond.clear();
+                for _ in 0..n {
+                    let mut c = InputConditioning::KEEP;
+                    field(de, &mut c)?;
+                    // Cannot fail: n ≤ the capacity, checked above.
+                    let _ = m.cond.push(c);
+                }
+            }
+            TAG_BOUNDS => {
+                check(
+                    !bounds,
+                    "extension.records",
+                    "each record kind at most once",
+                )?;
+                bounds = true;
+                let mut n = 0u32;
+                field(de, &mut n)?;
+                check(
+                    n as usize <= MAX_DIM,
+                    "extension.bounds",
+                    "one bound per biomarker",
+                )?;
+                m.bounds.clear();
+                for _ in 0..n {
+                    let mut b = Bound { lo: 0.0, hi: 0.0 };
+                    field(de, &mut b)?;
+                    let _ = m.bounds.push(b);
+                }
+                check(
+                    m.bounds.len() == usize::from(m.p.flow.dim),
+                    "extension.bounds",
+                    "one bound per biomarker",
+                )?;
+                check(
+                    m.bounds
+                        .iter()
+                        .all(|b| b.lo.is_finite() && b.hi.is_finite() && b.lo < b.hi),
+                    "extension.bounds[]",
+                    "finite with lo < hi",
+                )?;
+            }
+            _ => {
+                return Err(LoadError::Malformed {
+                    what: "unknown extension record (written by a newer exporter)",
+                });
             }
         }
     }
-    check(
-        !ext.records.is_empty(),
-        "extension.records",
-        "at least one record (a model without one is version 3)",
-    )
+    Ok(())
 }
 
 #[inline(never)]
@@ -958,10 +1026,9 @@ fn decode_into<'a>(payload: &'a [u8], version: u16, m: &mut Model<'a>) -> Result
     list(&mut de, &mut p.biomarkers)?;
     m.version = version;
     m.cond.clear();
+    m.bounds.clear();
     if version >= 4 {
-        let mut ext = Extension::default();
-        field(&mut de, &mut ext)?;
-        apply_extension(&ext, m)?;
+        decode_extension(&mut de, m)?;
     }
     let rest = de.finalize().unwrap_or(&[]);
     if !rest.is_empty() {
@@ -1038,6 +1105,12 @@ impl<'a> Model<'a> {
         self.cond
             .get(i)
             .map_or(Conditioning::KEEP, |c| c.conditioning)
+    }
+
+    /// The bounds every posterior draw stays inside (flow order; empty: none, as in
+    /// every version-3 model).
+    pub fn bounds(&self) -> &[Bound] {
+        &self.bounds
     }
 
     /// Context scalars the inputs hand to the flow (0 for a version-3 model).

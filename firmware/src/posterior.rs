@@ -83,6 +83,14 @@ pub enum InferError {
         /// Input index (model order).
         signal: usize,
     },
+    /// Too few draws fell inside the model's bounds ([`Model::bounds`]): the
+    /// posterior lies outside what the model was trained on.
+    OutsideBounds {
+        /// Draws inside the bounds.
+        accepted: usize,
+        /// Draws made.
+        drawn: usize,
+    },
     /// A shape the loader validated did not fit at run time (a bug, never a panic).
     Internal {
         /// Which buffer.
@@ -129,6 +137,10 @@ impl fmt::Display for InferError {
             Self::MissingScalar { signal } => {
                 write!(f, "input {signal} hands a context scalar and none was set")
             }
+            Self::OutsideBounds { accepted, drawn } => write!(
+                f,
+                "only {accepted} of {drawn} posterior draws fall inside the model's bounds: the input is outside what it was trained on"
+            ),
             Self::BadScalar { signal } => write!(
                 f,
                 "input {signal}'s context scalar is not finite or the input takes none"
@@ -193,6 +205,8 @@ pub struct Scratch {
     embedded: bool,
     /// Bit `i`: input `i`'s context scalar is set for the observation being embedded.
     scalars_set: u8,
+    /// Draws the last sampling call made (more than it kept when bounds rejected some).
+    drawn: usize,
     lent: Lent,
 }
 
@@ -216,6 +230,7 @@ impl Scratch {
             ctx16: [0; MAX_CONTEXT],
             embedded: false,
             scalars_set: 0,
+            drawn: 0,
             lent: Lent::Ints,
         }
     }
@@ -257,6 +272,12 @@ impl Scratch {
         }
     }
 
+    /// Draws the last sampling call made: its sample count, or more when the model's
+    /// bounds rejected some (acceptance rate = samples / drawn).
+    pub fn drawn(&self) -> usize {
+        self.drawn
+    }
+
     /// The int16 CNN features of the last [`Model::embed`].
     pub fn features(&self) -> &[i16] {
         &self.feats
@@ -294,8 +315,11 @@ impl Default for Scratch {
 /// What one posterior call did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PosteriorStats {
-    /// Samples drawn.
+    /// Samples returned.
     pub samples: usize,
+    /// Draws made for them: `samples`, or more when the model's bounds rejected some
+    /// (acceptance rate = samples / drawn).
+    pub drawn: usize,
     /// Window samples that saturated the int16 input range.
     pub saturated_inputs: u32,
 }
@@ -556,7 +580,9 @@ impl<'a> Model<'a> {
         if !scratch.embedded {
             return Err(InferError::NotEmbedded);
         }
-        self.draw(n, seed, sampler, scratch.flow(), samples, log_q)
+        scratch.drawn = 0;
+        scratch.drawn = self.draw(n, seed, sampler, scratch.flow(), samples, log_q)?;
+        Ok(())
     }
 
     /// [`Model::sample`] into the scratch's activation arena (free once the last
@@ -593,10 +619,18 @@ impl<'a> Model<'a> {
         let log_q = rest.get_mut(..n).unwrap_or(&mut []);
         // SAFETY: see `Scratch::flow`.
         let fs = unsafe { &mut scratch.shared.flow };
-        self.draw(n, seed, Sampler::OnePass, fs, samples, log_q)?;
+        scratch.drawn = 0;
+        let drawn = self.draw(n, seed, Sampler::OnePass, fs, samples, log_q)?;
+        scratch.drawn = drawn;
         Ok((samples, log_q))
     }
 
+    /// `n` draws into `samples`/`log_q` (physical units); returns how many draws were
+    /// made. With bounds ([`Model::bounds`]) a draw outside them is rejected and the
+    /// rejected rows are drawn again, the generator running on, until `n` are inside
+    /// (at most [`MAX_DRAWS_PER_SAMPLE`]` × n` draws, else
+    /// [`InferError::OutsideBounds`]); `log_q` then gains `ln(drawn / n)`, the
+    /// truncated posterior's normalisation at the measured acceptance rate.
     fn draw(
         &self,
         n: usize,
@@ -605,7 +639,7 @@ impl<'a> Model<'a> {
         fs: &mut FlowScratch,
         samples: &mut [f32],
         log_q: &mut [f32],
-    ) -> Result<(), InferError> {
+    ) -> Result<usize, InferError> {
         let d = self.dim();
         check_buffers(n, d, samples.len(), log_q.len())?;
         let bio = &self.payload().biomarkers;
@@ -621,22 +655,46 @@ impl<'a> Model<'a> {
         };
         let samples = samples.get_mut(..n * d).ok_or(short)?;
         let log_q = log_q.get_mut(..n).ok_or(short)?;
-        flow::sample_batch(self, &plans, sampler, &mut rng, fs, samples, log_q)?;
-        for (row, lq) in samples.chunks_exact_mut(d).zip(log_q.iter_mut()) {
-            let lz = *lq;
-            let mut jac = -log_std;
-            for (v, b) in row.iter_mut().zip(bio) {
-                let phi = *v * b.std + b.mean;
-                if b.log {
-                    jac -= phi;
-                    *v = fastmath::exp(phi);
-                } else {
-                    *v = phi;
-                }
+        let bounds = self.bounds();
+        let (mut kept, mut drawn) = (0usize, 0usize);
+        while kept < n {
+            if drawn >= MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
+                return Err(InferError::OutsideBounds {
+                    accepted: kept,
+                    drawn,
+                });
             }
-            *lq = lz + jac;
+            let rows = samples.get_mut(kept * d..).ok_or(short)?;
+            let lqs = log_q.get_mut(kept..).ok_or(short)?;
+            flow::sample_batch(self, &plans, sampler, &mut rng, fs, rows, lqs)?;
+            for (row, lq) in rows.chunks_exact_mut(d).zip(lqs.iter_mut()) {
+                let lz = *lq;
+                let mut jac = -log_std;
+                for (v, b) in row.iter_mut().zip(bio) {
+                    let phi = *v * b.std + b.mean;
+                    if b.log {
+                        jac -= phi;
+                        *v = fastmath::exp(phi);
+                    } else {
+                        *v = phi;
+                    }
+                }
+                *lq = lz + jac;
+            }
+            drawn += n - kept;
+            kept = if bounds.is_empty() {
+                n
+            } else {
+                keep_inside(samples, log_q, kept, d, bounds)
+            };
         }
-        Ok(())
+        if drawn > n {
+            let c = fastmath::ln(drawn as f32 / n as f32);
+            for lq in log_q.iter_mut() {
+                *lq += c;
+            }
+        }
+        Ok(drawn)
     }
 
     /// The whole posterior for one observation: [`Model::embed`] then
@@ -671,9 +729,42 @@ impl<'a> Model<'a> {
         self.sample(n, seed, scratch, samples, log_q)?;
         Ok(PosteriorStats {
             samples: n,
+            drawn: scratch.drawn,
             saturated_inputs,
         })
     }
+}
+
+/// Rows `from..` of `samples` (and their `log_q`) that lie inside `bounds`, moved
+/// down in order to start at `from`; returns the rows now kept in all.
+fn keep_inside(
+    samples: &mut [f32],
+    log_q: &mut [f32],
+    from: usize,
+    d: usize,
+    bounds: &[crate::format::Bound],
+) -> usize {
+    let n = log_q.len();
+    let mut w = from;
+    for r in from..n {
+        let inside = samples.get(r * d..(r + 1) * d).is_some_and(|row| {
+            row.iter()
+                .zip(bounds)
+                .all(|(v, b)| *v >= b.lo && *v <= b.hi)
+        });
+        if inside {
+            if w != r {
+                samples.copy_within(r * d..(r + 1) * d, w * d);
+                if let Some(v) = log_q.get(r).copied()
+                    && let Some(dst) = log_q.get_mut(w)
+                {
+                    *dst = v;
+                }
+            }
+            w += 1;
+        }
+    }
+    w
 }
 
 /// Window `i` has the model's length and only finite values.

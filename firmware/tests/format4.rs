@@ -232,7 +232,9 @@ fn broken_extensions_are_named_errors() {
     ));
     let mutate = |f: &dyn Fn(&mut Vec<InputConditioning>)| {
         let mut e = ext.clone();
-        let Record::Inputs(c) = &mut e.records[0];
+        let Record::Inputs(c) = &mut e.records[0] else {
+            panic!("the first record holds the inputs");
+        };
         let mut v: Vec<InputConditioning> = c.iter().copied().collect();
         f(&mut v);
         *c = heapless::Vec::from_slice(&v).expect("fits");
@@ -280,4 +282,129 @@ fn broken_extensions_are_named_errors() {
         parse_payload_v(&unknown, 4),
         Err(LoadError::Malformed { .. })
     ));
+}
+
+/// A model with bounds: every draw lies inside them, the rejected ones are drawn
+/// again (the count is reported), the f32 reference rejects in the same rounds, and
+/// a posterior far outside the bounds is a named error, not a stuck loop.
+#[test]
+fn draws_stay_inside_the_bounds_and_the_acceptance_is_reported() {
+    let spec = synthetic::SyntheticSpec::small();
+    let mut fm = synthetic::model(&spec, 13);
+    let w = synthetic::windows(spec.signals, 40);
+    let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
+    // Bounds at the 5–95 % quantiles of the unbounded f32 posterior of this case.
+    let n = 400;
+    let (free, _) = build::float_posterior(&fm, &refs, n, 1).expect("unbounded");
+    fm.bounds = (0..spec.dim)
+        .map(|j| {
+            let mut v: Vec<f32> = (0..n).map(|k| free[k * spec.dim + j]).collect();
+            v.sort_by(f32::total_cmp);
+            [v[n / 20], v[n - n / 20]]
+        })
+        .collect();
+    let cal = synthetic::calibration(&fm, 16, 14);
+    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    assert_eq!(version(&bytes), 4);
+    let m = load(&bytes).expect("load");
+    assert_eq!((m.bounds().len(), m.scalars()), (spec.dim, 0));
+    assert_eq!(m.conditioning(1), Conditioning::KEEP);
+    let mut s = Box::new(Scratch::new());
+    let (mut th, mut lq) = (vec![0.0f32; n * spec.dim], vec![0.0f32; n]);
+    let stats = m
+        .posterior(&refs, n, 3, &mut s, &mut th, &mut lq)
+        .expect("bounded posterior");
+    let inside = |t: &[f32]| {
+        t.chunks_exact(spec.dim).all(|r| {
+            r.iter()
+                .zip(&fm.bounds)
+                .all(|(v, b)| *v >= b[0] && *v <= b[1])
+        })
+    };
+    assert!(inside(&th), "a draw left the bounds");
+    assert!(
+        stats.drawn > n && stats.drawn == s.drawn(),
+        "drawn {}",
+        stats.drawn
+    );
+    let rate = n as f64 / stats.drawn as f64;
+    println!(
+        "bounded synthetic posterior: acceptance {rate:.3} ({} draws for {n})",
+        stats.drawn
+    );
+    // 10 % outside per biomarker, 5 biomarkers, correlated: between 0.59 and 0.9.
+    assert!((0.4..0.95).contains(&rate), "acceptance {rate}");
+    let (ft, _) = build::float_posterior(&fm, &refs, n, 3).expect("f32 bounded");
+    assert!(inside(&ft));
+    // Far outside: a named error after the capped number of draws.
+    fm.bounds[0] = [1e6, 2e6];
+    let cal = synthetic::calibration(&fm, 16, 14);
+    let far = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let m = load(&far).expect("load");
+    let e = m.posterior(&refs, n, 3, &mut s, &mut th, &mut lq);
+    assert_eq!(
+        e,
+        Err(InferError::OutsideBounds {
+            accepted: 0,
+            drawn: 16 * n
+        })
+    );
+    assert!(matches!(
+        build::float_posterior(&fm, &refs, n, 3),
+        Err(build::BuildError::Infer(InferError::OutsideBounds { .. }))
+    ));
+    // Without bounds nothing changes: one round, the plain draws.
+    fm.bounds.clear();
+    let (_, plain) = quantised(&spec, 13);
+    let m = load(&plain).expect("load plain");
+    let stats = m
+        .posterior(&refs, n, 3, &mut s, &mut th, &mut lq)
+        .expect("plain");
+    assert_eq!(stats.drawn, n);
+}
+
+#[test]
+fn broken_bounds_are_named_errors() {
+    let spec = synthetic::SyntheticSpec::small();
+    let mut fm = synthetic::model(&spec, 13);
+    fm.bounds = vec![[0.0, 1.0]; spec.dim];
+    let cal = synthetic::calibration(&fm, 8, 14);
+    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let payload = &bytes[format::HEADER_LEN..];
+    let ext_bounds = |b: Vec<format::Bound>| Extension {
+        records: heapless::Vec::from_slice(&[Record::Bounds(
+            heapless::Vec::from_slice(&b).expect("fits"),
+        )])
+        .expect("one record"),
+    };
+    let good = postcard::to_allocvec(&ext_bounds(vec![
+        format::Bound { lo: 0.0, hi: 1.0 };
+        spec.dim
+    ]))
+    .expect("bytes");
+    assert!(payload.ends_with(&good));
+    let base = &payload[..payload.len() - good.len()];
+    let field =
+        |b: Vec<format::Bound>| match parse_payload_v(&with_extension(base, &ext_bounds(b)), 4) {
+            Err(LoadError::Invalid { field, .. }) => field,
+            other => panic!("expected an invalid field, got {other:?}"),
+        };
+    assert_eq!(
+        field(vec![format::Bound { lo: 1.0, hi: 1.0 }; spec.dim]),
+        "extension.bounds[]"
+    );
+    assert_eq!(
+        field(vec![
+            format::Bound {
+                lo: 0.0,
+                hi: f32::INFINITY
+            };
+            spec.dim
+        ]),
+        "extension.bounds[]"
+    );
+    assert_eq!(
+        field(vec![format::Bound { lo: 0.0, hi: 1.0 }; spec.dim - 1]),
+        "extension.bounds"
+    );
 }

@@ -173,6 +173,28 @@ fn export_writes_a_deterministic_ctm_and_card_and_infer_runs_on_files() {
         .collect();
     assert_eq!(card["model_sha256"], sha.as_str());
 
+    // Posterior bounds: the prior's support for HR and LV Ees, the widened training
+    // range for the others, carried in a format-4 file; the fidelity's quantised
+    // draws all lie inside them and their acceptance is reported.
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 4);
+    let bounds = card["bounds"].as_array().expect("bounds");
+    assert_eq!(bounds.len(), 13);
+    let hr = bounds.iter().find(|b| b["name"] == "hr").expect("hr bound");
+    assert_eq!(
+        (hr["source"].as_str(), hr["lo"].as_f64(), hr["hi"].as_f64()),
+        (Some("prior"), Some(40.0), Some(150.0))
+    );
+    let ees = bounds
+        .iter()
+        .find(|b| b["name"] == "lv_ees")
+        .expect("lv_ees bound");
+    assert_eq!(ees["source"], "prior");
+    assert!(bounds.iter().filter(|b| b["source"] != "prior").count() == 11);
+    let acc = card["acceptance"].as_f64().expect("acceptance");
+    assert!(acc > 0.0 && acc <= 1.0, "acceptance {acc}");
+    let model = cardiotwin_firmware::load(&bytes).expect("load");
+    assert_eq!(model.bounds().len(), 13);
+
     // Calibration cases come from the training split only.
     let split = Split::read(&run.join("split.json")).expect("split");
     let cal: Vec<u64> = card["calibration"]["records"]

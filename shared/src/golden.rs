@@ -8,11 +8,14 @@
 //! case    = header(68 B) f32[n_raw] expected(24 B)
 //! header  = name[32] u32:kind u32:rate_hz u32:offset u32:windows
 //!           f32:shift f32:scale f32:q_scale i32:q_zero u32:n_raw
+//! kind    = signal code | condition code << 8
 //! expected= u32:status u64:digest_f32 u64:digest_i8 u32:saturated
 //! ```
 //!
 //! A case runs the default configuration of its signal kind with the case's affine
-//! constants, takes `windows` consecutive windows of [`WINDOW_LEN`] samples starting
+//! constants and its [`Condition`] (identity standardisation of the scalar; the
+//! scalar's bits follow each window's in the f32 digest), takes `windows`
+//! consecutive windows of [`WINDOW_LEN`] samples starting
 //! at `offset` in batch form, quantises them, and also pushes the whole record
 //! through a [`Stream`]; `status` is 0 or the [`PreprocessError::code`] of the first
 //! error, the digests cover every window in order. The stream must agree with the
@@ -24,6 +27,7 @@ use crate::digest::Fnv64;
 use crate::error::PreprocessError;
 use crate::pipeline::{Preprocessor, Stream};
 use crate::quantize::Quantizer;
+use crate::window::{Condition, Conditioning};
 
 /// File magic.
 pub const MAGIC: [u8; 4] = *b"CTGV";
@@ -226,26 +230,47 @@ pub fn decode_f32s(bytes: &[u8], out: &mut [f32]) -> usize {
     n
 }
 
-fn setup(h: &CaseHeader) -> Result<(SignalConfig, Quantizer), PreprocessError> {
-    let kind = u8::try_from(h.kind)
+fn setup(h: &CaseHeader) -> Result<(SignalConfig, Conditioning, Quantizer), PreprocessError> {
+    let kind = u8::try_from(h.kind & 0xFF)
         .ok()
         .and_then(SignalKind::from_code)
         .ok_or(PreprocessError::MalformedGolden {
             what: "unknown signal kind",
             at: 32,
         })?;
+    let condition = u8::try_from(h.kind >> 8)
+        .ok()
+        .and_then(Condition::from_code)
+        .ok_or(PreprocessError::MalformedGolden {
+            what: "unknown window condition",
+            at: 33,
+        })?;
+    let cond = Conditioning {
+        condition,
+        scalar: Affine::IDENTITY,
+    };
     let mut cfg = SignalConfig::default_for(kind);
     cfg.affine = Affine {
         shift: h.shift,
         scale: h.scale,
     };
-    Ok((cfg, Quantizer::new(h.q_scale, h.q_zero)?))
+    Ok((cfg, cond, Quantizer::new(h.q_scale, h.q_zero)?))
 }
 
-fn fold(window: &[f32], q: &Quantizer, f: &mut Fnv64, i: &mut Fnv64, saturated: &mut u32) {
+fn fold(
+    window: &[f32],
+    scalar: Option<f32>,
+    q: &Quantizer,
+    f: &mut Fnv64,
+    i: &mut Fnv64,
+    saturated: &mut u32,
+) {
     let mut qbuf = [0i8; WINDOW_LEN];
     let r = q.quantize(window, &mut qbuf);
     f.f32s(window);
+    if let Some(s) = scalar {
+        f.f32s(&[s]);
+    }
     i.i8s(&qbuf[..window.len().min(WINDOW_LEN)]);
     *saturated += r.saturated;
 }
@@ -254,12 +279,12 @@ fn fold(window: &[f32], q: &Quantizer, f: &mut Fnv64, i: &mut Fnv64, saturated: 
 pub fn run_batch(h: &CaseHeader, raw: &[f32]) -> Outcome {
     let (mut f, mut i, mut saturated) = (Fnv64::new(), Fnv64::new(), 0u32);
     let status = (|| {
-        let (cfg, q) = setup(h)?;
-        let pre = Preprocessor::new(h.rate_hz, &cfg)?;
+        let (cfg, cond, q) = setup(h)?;
+        let pre = Preprocessor::new(h.rate_hz, &cfg)?.with_conditioning(&cond);
         let mut w = [0.0f32; WINDOW_LEN];
         for k in 0..u64::from(h.windows) {
-            pre.window(raw, u64::from(h.offset) + k * WINDOW_LEN as u64, &mut w)?;
-            fold(&w, &q, &mut f, &mut i, &mut saturated);
+            let r = pre.window(raw, u64::from(h.offset) + k * WINDOW_LEN as u64, &mut w)?;
+            fold(&w, r.scalar, &q, &mut f, &mut i, &mut saturated);
         }
         Ok::<(), PreprocessError>(())
     })();
@@ -276,8 +301,8 @@ pub fn run_batch(h: &CaseHeader, raw: &[f32]) -> Outcome {
 pub fn run_stream(h: &CaseHeader, raw: &[f32], stream: &mut Stream<WINDOW_LEN>) -> Outcome {
     let (mut f, mut i, mut saturated) = (Fnv64::new(), Fnv64::new(), 0u32);
     let status = (|| {
-        let (cfg, q) = setup(h)?;
-        stream.configure(h.rate_hz, &cfg, u64::from(h.offset))?;
+        let (cfg, cond, q) = setup(h)?;
+        stream.configure_conditioned(h.rate_hz, &cfg, &cond, u64::from(h.offset))?;
         let s = stream;
         let mut done = 0u32;
         for &x in raw {
@@ -286,7 +311,7 @@ pub fn run_stream(h: &CaseHeader, raw: &[f32], stream: &mut Stream<WINDOW_LEN>) 
             }
             if s.push(x)?.is_some() {
                 if let Some(w) = s.window() {
-                    fold(w, &q, &mut f, &mut i, &mut saturated);
+                    fold(w, s.scalar(), &q, &mut f, &mut i, &mut saturated);
                 }
                 done += 1;
             }

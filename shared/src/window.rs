@@ -22,6 +22,27 @@ pub enum Condition {
 }
 
 impl Condition {
+    /// Stable code (golden files): 0 keep, 1 centre, 2 normalise, 3 normalise + ln.
+    pub const fn code(self) -> u8 {
+        match self {
+            Self::Keep => 0,
+            Self::Centre => 1,
+            Self::Normalise => 2,
+            Self::NormaliseLn => 3,
+        }
+    }
+
+    /// The condition of a [`Condition::code`].
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Keep),
+            1 => Some(Self::Centre),
+            2 => Some(Self::Normalise),
+            3 => Some(Self::NormaliseLn),
+            _ => None,
+        }
+    }
+
     /// Whether this condition hands a scalar to the context.
     pub const fn has_scalar(self) -> bool {
         matches!(self, Self::Centre | Self::NormaliseLn)

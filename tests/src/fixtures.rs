@@ -42,17 +42,25 @@ pub fn embedded_model_path() -> Option<std::path::PathBuf> {
 /// The demo windows for `model`'s inputs (batch preprocessing, bit-identical to the
 /// board's streaming form).
 pub fn demo_windows(model: &cardiotwin_firmware::Model<'_>) -> Result<Vec<Vec<f32>>> {
-    model
-        .signals()
-        .iter()
-        .enumerate()
-        .map(|(i, &kind)| {
-            let raw: Vec<f32> = (0..demo::SAMPLES).map(|k| demo::sample(kind, k)).collect();
-            let mut w = vec![0.0f32; WINDOW_LEN];
-            Preprocessor::new(demo::RATE_HZ, &model.signal_config(i))
-                .and_then(|p| p.window(&raw, 0, &mut w))
-                .map_err(|e| anyhow!("{}: {e}", kind.name()))?;
-            Ok(w)
-        })
-        .collect()
+    Ok(demo_observation(model)?.0)
+}
+
+/// The demo windows for `model`'s inputs and the context scalars their conditioning
+/// hands over (empty for a format-3 model), as the board preprocesses them.
+pub fn demo_observation(
+    model: &cardiotwin_firmware::Model<'_>,
+) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
+    let mut windows = Vec::new();
+    let mut scalars = Vec::new();
+    for (i, &kind) in model.signals().iter().enumerate() {
+        let raw: Vec<f32> = (0..demo::SAMPLES).map(|k| demo::sample(kind, k)).collect();
+        let mut w = vec![0.0f32; WINDOW_LEN];
+        let report = Preprocessor::new(demo::RATE_HZ, &model.signal_config(i))
+            .map(|p| p.with_conditioning(&model.conditioning(i)))
+            .and_then(|p| p.window(&raw, 0, &mut w))
+            .map_err(|e| anyhow!("{}: {e}", kind.name()))?;
+        scalars.extend(report.scalar);
+        windows.push(w);
+    }
+    Ok((windows, scalars))
 }

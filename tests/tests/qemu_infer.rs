@@ -6,7 +6,7 @@
 
 use cardiotwin_firmware::demo_infer::{self, SAMPLES, SEED};
 use cardiotwin_firmware::{Scratch, load};
-use cardiotwin_tests::fixtures::{demo_windows, embedded_model_path};
+use cardiotwin_tests::fixtures::{demo_observation, embedded_model_path};
 use cardiotwin_tests::qemu::{QemuRunner, board_binaries, elf_size, nrf52840_binary};
 
 #[test]
@@ -33,14 +33,14 @@ fn qemu_posterior_samples_are_bit_identical_to_the_host_library() {
         path.display()
     );
     let model = load(&bytes).unwrap();
-    let windows = demo_windows(&model).unwrap();
+    let (windows, scalars) = demo_observation(&model).unwrap();
     let refs: Vec<&[f32]> = windows.iter().map(|w| w.as_slice()).collect();
     let d = model.dim();
     let mut s = Box::new(Scratch::new());
     let mut th = vec![0.0f32; SAMPLES * d];
     let mut lq = vec![0.0f32; SAMPLES];
     model
-        .posterior(&refs, SAMPLES, SEED, &mut s, &mut th, &mut lq)
+        .posterior_scalars(&refs, &scalars, SAMPLES, SEED, &mut s, &mut th, &mut lq)
         .unwrap();
     let digest = format!("{:016x}", demo_infer::digest(&th, &lq));
     assert_eq!(

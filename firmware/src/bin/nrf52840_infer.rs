@@ -56,7 +56,12 @@ fn run(result: &mut Result) -> Option<()> {
     for (i, &kind) in model.signals().iter().enumerate() {
         let stream = scratch.stream();
         stream
-            .configure(demo::RATE_HZ, &model.signal_config(i), 0)
+            .configure_conditioned(
+                demo::RATE_HZ,
+                &model.signal_config(i),
+                &model.conditioning(i),
+                0,
+            )
             .ok()?;
         let mut done = false;
         for k in 0..demo::SAMPLES {

@@ -79,10 +79,10 @@ fn main() -> ! {
     }
     let (mut i_pre, mut i_cnn, mut saturated) = (0u64, 0u64, 0u32);
     for (i, &kind) in model.signals().iter().enumerate() {
-        let cfg = model.signal_config(i);
+        let (cfg, cond) = (model.signal_config(i), model.conditioning(i));
         let (r, n) = counter.measure(|| -> Result<(), PreprocessError> {
             let stream = scratch.stream();
-            stream.configure(demo::RATE_HZ, &cfg, 0)?;
+            stream.configure_conditioned(demo::RATE_HZ, &cfg, &cond, 0)?;
             for k in 0..demo::SAMPLES {
                 if stream.push(demo::sample(kind, k))?.is_some() {
                     return Ok(());

@@ -499,7 +499,6 @@ pub fn float_posterior_scalars(
     let (_, ctx) = prep.context(model, windows, scalars, &mut |_, _, _| {});
     let cts = prep.context_terms(&ctx);
     let d = model.flow.dim;
-    let bound = model.flow.log_scale_bound;
     let mut log_std = 0.0f32;
     for b in &model.biomarkers {
         log_std += crate::kernels::fastmath::ln(b.std);
@@ -507,38 +506,78 @@ pub fn float_posterior_scalars(
     let mut rng = Rng::new(seed);
     let mut samples = Vec::with_capacity(n * d);
     let mut log_q = Vec::with_capacity(n);
-    for _ in 0..n {
-        let mut x: Vec<f32> = Vec::with_capacity(d);
-        let mut sq = 0.0f32;
-        for _ in 0..d {
-            let v = rng.normal();
-            sq += v * v;
-            x.push(v);
+    // Rejection outside the bounds in the device's rounds (each round draws the rows
+    // still missing), so both consume the same base draws.
+    let (mut kept, mut drawn) = (0usize, 0usize);
+    while kept < n {
+        if drawn >= crate::limits::MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
+            return Err(BuildError::Infer(crate::InferError::OutsideBounds {
+                accepted: kept,
+                drawn,
+            }));
         }
-        let mut lq = -0.5 * sq - d as f32 * HALF_LN_2PI;
-        for t in (0..prep.mades.len()).rev() {
-            let (y, sa) = invert(&prep.mades[t], &cts[t], bound, &x);
-            lq -= sa;
-            if t > 0 {
-                for (j, &v) in y.iter().enumerate() {
-                    x[model.flow.perms[t - 1][j]] = v;
-                }
-            } else {
-                x = y;
+        let round = n - kept;
+        for _ in 0..round {
+            let (x, lq) = draw_one(model, &prep, &cts, &mut rng, log_std);
+            drawn += 1;
+            let inside = model.bounds.is_empty()
+                || x.iter()
+                    .zip(&model.bounds)
+                    .all(|(v, b)| *v >= b[0] && *v <= b[1]);
+            if inside {
+                samples.extend_from_slice(&x);
+                log_q.push(lq);
+                kept += 1;
             }
         }
-        let mut jac = -log_std;
-        for (v, b) in x.iter_mut().zip(&model.biomarkers) {
-            let phi = *v * b.std + b.mean;
-            if b.log {
-                jac -= phi;
-                *v = crate::kernels::fastmath::exp(phi);
-            } else {
-                *v = phi;
-            }
+    }
+    if drawn > n {
+        let c = crate::kernels::fastmath::ln(drawn as f32 / n as f32);
+        for lq in log_q.iter_mut() {
+            *lq += c;
         }
-        samples.extend_from_slice(&x);
-        log_q.push(lq + jac);
     }
     Ok((samples, log_q))
+}
+
+/// One draw of the f32 reference: physical-unit sample and its log density.
+fn draw_one(
+    model: &FloatModel,
+    prep: &Prepared,
+    cts: &[Vec<f32>],
+    rng: &mut Rng,
+    log_std: f32,
+) -> (Vec<f32>, f32) {
+    let d = model.flow.dim;
+    let bound = model.flow.log_scale_bound;
+    let mut x: Vec<f32> = Vec::with_capacity(d);
+    let mut sq = 0.0f32;
+    for _ in 0..d {
+        let v = rng.normal();
+        sq += v * v;
+        x.push(v);
+    }
+    let mut lq = -0.5 * sq - d as f32 * HALF_LN_2PI;
+    for t in (0..prep.mades.len()).rev() {
+        let (y, sa) = invert(&prep.mades[t], &cts[t], bound, &x);
+        lq -= sa;
+        if t > 0 {
+            for (j, &v) in y.iter().enumerate() {
+                x[model.flow.perms[t - 1][j]] = v;
+            }
+        } else {
+            x = y;
+        }
+    }
+    let mut jac = -log_std;
+    for (v, b) in x.iter_mut().zip(&model.biomarkers) {
+        let phi = *v * b.std + b.mean;
+        if b.log {
+            jac -= phi;
+            *v = crate::kernels::fastmath::exp(phi);
+        } else {
+            *v = phi;
+        }
+    }
+    (x, lq + jac)
 }

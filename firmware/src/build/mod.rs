@@ -132,6 +132,9 @@ pub struct FloatModel {
     pub flow: FloatFlow,
     /// Biomarkers, flow order.
     pub biomarkers: Vec<BiomarkerSpec>,
+    /// `[lo, hi]` per biomarker (flow order, physical units) that every posterior draw
+    /// must stay inside (rejection), or empty: no bounds.
+    pub bounds: Vec<[f32; 2]>,
 }
 
 impl FloatModel {

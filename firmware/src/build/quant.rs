@@ -15,8 +15,8 @@ use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
 use super::optq::{Compensator, SecondMoment};
 use super::{BuildError, Calibration, FloatModel, QuantizeOptions, invalid};
 use crate::format::{
-    self, Biomarker, Cnn, Conv, Extension, Flow, Input, InputConditioning, Linear, Made, MadeLayer,
-    Payload, Record, Requant,
+    self, Biomarker, Bound, Cnn, Conv, Extension, Flow, Input, InputConditioning, Linear, Made,
+    MadeLayer, Payload, Record, Requant,
 };
 use crate::kernels::dsp::reorder_made_row;
 use crate::kernels::requant::{FAST_MIN_SHIFT, encode, encode_min_shift};
@@ -764,6 +764,7 @@ pub fn quantize(
     // Version 4 only when a record is needed, so every model without conditioning
     // keeps its version-3 bytes.
     let mut version = format::OLDEST_FORMAT_VERSION;
+    let mut ext = Extension::default();
     if (0..ns).any(|i| model.conditioning(i) != Conditioning::KEEP) {
         let mut conds = heapless::Vec::new();
         let mut next = scalar_scale.iter();
@@ -781,10 +782,26 @@ pub fn quantize(
                 })
                 .map_err(|_| cap("conditioning"))?;
         }
-        let mut ext = Extension::default();
         ext.records
             .push(Record::Inputs(conds))
             .map_err(|_| cap("extension.records"))?;
+    }
+    if !model.bounds.is_empty() {
+        if model.bounds.len() != dim {
+            return Err(invalid(
+                "bounds",
+                format!("{} bounds for {dim} biomarkers", model.bounds.len()),
+            ));
+        }
+        let mut b = heapless::Vec::new();
+        for &[lo, hi] in &model.bounds {
+            b.push(Bound { lo, hi }).map_err(|_| cap("bounds"))?;
+        }
+        ext.records
+            .push(Record::Bounds(b))
+            .map_err(|_| cap("extension.records"))?;
+    }
+    if !ext.records.is_empty() {
         let tail = postcard::to_allocvec(&ext)
             .map_err(|e| invalid("extension", format!("postcard: {e}")))?;
         body.extend_from_slice(&tail);

@@ -271,6 +271,7 @@ pub fn model(spec: &SyntheticSpec, seed: u64) -> FloatModel {
             perms,
         },
         biomarkers,
+        bounds: Vec::new(),
     }
 }
 

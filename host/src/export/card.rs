@@ -1,6 +1,7 @@
 //! The model card: `NAME.card.json` beside `NAME.ctm`, everything needed to know what
 //! the file is, where it came from and how close it is to the trained model.
 
+use super::bounds::BoundEntry;
 use super::calibrate::CalibrationInfo;
 use super::fidelity::Fidelity;
 use super::lowrank::LowRank;
@@ -78,6 +79,14 @@ pub struct ModelCard {
     /// The low-rank factorisation of the context map (`--context-rank`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub low_rank: Option<LowRank>,
+    /// The bounds every posterior draw stays inside (`export::bounds`; empty: none,
+    /// a version-3 model).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bounds: Vec<BoundEntry>,
+    /// Fraction of the quantised model's draws on the fidelity test cases that fell
+    /// inside the bounds (the rest were drawn again); absent without bounds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceptance: Option<f64>,
     /// Float vs quantised on the held-out test set.
     pub fidelity: Fidelity,
     /// Wall seconds of the export (conversion, calibration, quantisation, fidelity).

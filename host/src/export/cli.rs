@@ -1,5 +1,6 @@
 //! `cardiotwin export-model`: a trained model of a run → `NAME.ctm` + `NAME.card.json`.
 
+use super::bounds::posterior_bounds;
 use super::calibrate::{calibration_set, model_kinds};
 use super::card::{BiomarkerEntry, CARD_FORMAT, CARD_VERSION, ModelCard, Sizes, card_path};
 use super::convert::float_model;
@@ -7,7 +8,7 @@ use super::fidelity::{self, CompareInfo, Draws, Fidelity, case_seed, samples_fro
 use super::lowrank;
 use crate::eval::evaluate::{read_run_info, run_dataset};
 use crate::npe::cli::model_dir;
-use crate::npe::data::{Split, load_records};
+use crate::npe::data::{Split, load_records, read_manifest};
 use crate::npe::train::files;
 use crate::npe::{Combo, Observations, Posterior};
 use anyhow::{Context, Result, bail};
@@ -93,6 +94,11 @@ pub struct ExportArgs {
     /// seeds; costs one more f32 pass).
     #[arg(long)]
     pub no_noise_floor: bool,
+    /// Export without posterior bounds (`export::bounds`): the draws may then leave
+    /// the prior's support and the training range (the exporter before `.ctm`
+    /// format 4).
+    #[arg(long)]
+    pub no_bounds: bool,
     /// Output `.ctm` file; the model card goes beside it as `NAME.card.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -135,6 +141,8 @@ pub struct ExportOptions {
     pub context_balance: f64,
     /// Also draw the f32 posterior with other seeds (the Monte-Carlo noise floor).
     pub noise_floor: bool,
+    /// Posterior bounds in the `.ctm` (`export::bounds`).
+    pub bounds: bool,
     /// Output `.ctm`.
     pub out: PathBuf,
     /// Progress bars.
@@ -170,6 +178,7 @@ impl ExportArgs {
             context_rank: self.context_rank,
             context_balance: self.context_balance,
             noise_floor: !self.no_noise_floor,
+            bounds: !self.no_bounds,
             out: self.out.clone(),
             progress: !self.quiet,
         })
@@ -338,13 +347,15 @@ pub fn float_draws(
 }
 
 /// `n` draws per case of `obs` from the quantised model `ctm` through the firmware
-/// library (`load` + `Model::posterior`, the device's code path).
+/// library (`load` + `Model::posterior`, the device's code path); adds the draws
+/// made (more than `n` per case where the bounds rejected some) to `drawn`.
 pub fn quant_draws(
     ctm: &[u8],
     obs: &Observations,
     n: usize,
     seed: u64,
     bar: &indicatif::ProgressBar,
+    drawn: &std::sync::atomic::AtomicUsize,
 ) -> Result<Vec<Draws>> {
     let model = cardiotwin_firmware::load(ctm)
         .map_err(|e| anyhow::anyhow!("the exported model does not load: {e}"))?;
@@ -356,7 +367,7 @@ pub fn quant_draws(
             |scratch, i| {
                 let mut th = vec![0.0f32; n * d];
                 let mut lq = vec![0.0f32; n];
-                model
+                let stats = model
                     .posterior_scalars(
                         &case_windows(obs, i),
                         case_scalars(obs, i),
@@ -367,6 +378,7 @@ pub fn quant_draws(
                         &mut lq,
                     )
                     .map_err(|e| anyhow::anyhow!("quantised posterior of test case {i}: {e}"))?;
+                drawn.fetch_add(stats.drawn, std::sync::atomic::Ordering::Relaxed);
                 bar.inc(1);
                 Ok((th, lq))
             },
@@ -468,7 +480,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let dataset = run_dataset(run, &info, opts.dataset.as_deref())?;
     let post = Posterior::load(&dir)?;
     let meta = post.meta().clone();
-    let fm = float_model(&post).with_context(|| format!("converting {}", dir.display()))?;
+    let mut fm = float_model(&post).with_context(|| format!("converting {}", dir.display()))?;
 
     // Calibration on the training split only.
     let split = Split::read(&run.join("split.json"))?;
@@ -484,6 +496,14 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         opts.calibration_n,
         opts.calibration_seed,
     )?;
+    let bounds = if opts.bounds {
+        let prior = read_manifest(&dataset)?.prior;
+        let b = posterior_bounds(&meta, &prior, &dataset, &split)?;
+        fm.bounds = b.iter().map(|e| [e.lo, e.hi]).collect();
+        b
+    } else {
+        Vec::new()
+    };
     // The model that is quantised: the trained one, or its low-rank factorisation.
     let factor = match opts.context_rank {
         Some(rank) => {
@@ -562,6 +582,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         anyhow::Ok((s, t.elapsed().as_secs_f64()))
     };
     let (mut t_float, mut t_quant) = (0.0, 0.0);
+    let drawn = std::sync::atomic::AtomicUsize::new(0);
     let mut pairs = Vec::with_capacity(opts.fidelity_seeds);
     for k in 0..opts.fidelity_seeds as u64 {
         let seed = opts.sample_seed.wrapping_add(k);
@@ -569,7 +590,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             float_draws(&fm, &obs, opts.samples, seed, bar)
         })?;
         let (quant, tq) = timed(&format!("quantised, seed {seed}"), &|bar| {
-            quant_draws(&ctm, &obs, opts.samples, seed, bar)
+            quant_draws(&ctm, &obs, opts.samples, seed, bar, &drawn)
         })?;
         t_float += tf;
         t_quant += tq;
@@ -675,6 +696,11 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         quantisation: serde_json::to_value(&opts.quantize)?,
         calibration: cal.info,
         low_rank,
+        acceptance: (!bounds.is_empty()).then(|| {
+            let made = drawn.load(std::sync::atomic::Ordering::Relaxed);
+            (obs.n * opts.samples * opts.fidelity_seeds) as f64 / made.max(1) as f64
+        }),
+        bounds,
         fidelity: fid,
         export_seconds: started.elapsed().as_secs_f64(),
         command: String::new(),

@@ -80,6 +80,8 @@ pub fn float_model_from(
                 std: scaler.std[j] as f32,
             })
             .collect(),
+        // Set by the exporter (`export::bounds`), which knows the dataset.
+        bounds: Vec::new(),
     })
 }
 

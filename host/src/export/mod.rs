@@ -16,12 +16,17 @@
 //!    the code path of the device), with common random numbers; per-biomarker MACE
 //!    and R² of the mode, their differences and the tolerances.
 //! 5. [`card`]: the model card JSON written beside the `.ctm`.
+//!
+//! [`bounds`] gives the bounds the posterior draws stay inside (the prior's support
+//! for HR and LV Ees, the widened training range for the others), carried in the
+//! `.ctm` (format 4) unless `--no-bounds`.
 //! 6. [`cli`]: the command.
 //!
 //! With `--context-rank R`, [`lowrank`] first replaces a full-width context map by a
 //! rank-R factorisation fitted to the calibration features (steps 3–5 then run on
 //! it; the fidelity reference stays the original f32 model).
 
+pub mod bounds;
 pub mod calibrate;
 pub mod card;
 pub mod cli;

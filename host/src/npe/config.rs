@@ -4,8 +4,8 @@
 //! (`[embedding]`, `[flow]`, `[train]`, `[data]` tables; every field optional, missing
 //! ones take the `paper` value). `XConfig::init(device, rng)` builds module `X`.
 
-use super::contract::InputContract;
-use super::measurement::MeasurementConfig;
+use super::contract::{Amplitude, ApwLevel, InputContract};
+use super::measurement::{MeasurementConfig, MeasurementKind};
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
@@ -550,7 +550,11 @@ impl NpeConfig {
 
     /// Wearable-sized: the same CNNs, a 48-wide linear context projection, 5 MADE
     /// transforms with two hidden layers of 64 (~142 k weights: ≤ 256 KB as int8),
-    /// trained with [`TrainConfig::small_data`].
+    /// trained with [`TrainConfig::small_data`] for the sensors a wearable has: the
+    /// input contract `docs/notes/input-contract.md` chose on the validation split
+    /// (the APW's level to the flow's context, the PPG and BCG amplitude-normalised)
+    /// and the measurement model on every training window
+    /// (`docs/notes/measurement-model.md`).
     pub fn device() -> Self {
         Self {
             name: "device".into(),
@@ -563,8 +567,17 @@ impl NpeConfig {
                 ..FlowConfig::default()
             },
             train: TrainConfig::small_data(),
-            data: DataConfig::default(),
-            measurement: MeasurementConfig::default(),
+            data: DataConfig {
+                contract: InputContract {
+                    apw_level: ApwLevel::Context,
+                    amplitude: Amplitude::Normalised,
+                },
+                ..DataConfig::default()
+            },
+            measurement: MeasurementConfig {
+                model: MeasurementKind::Sensor,
+                ..MeasurementConfig::default()
+            },
         }
     }
 
@@ -673,14 +686,15 @@ mod tests {
             let back: NpeConfig = toml::from_str(&text).expect("parse");
             assert_eq!(back, cfg);
         }
-        let mut sensor = NpeConfig::device();
-        sensor.measurement.model = super::super::measurement::MeasurementKind::Sensor;
-        sensor.data.contract.amplitude = super::super::contract::Amplitude::Normalised;
+        // The device config trains for real sensors; its TOML says so.
+        let sensor = NpeConfig::device();
+        assert_eq!(sensor.measurement.model, MeasurementKind::Sensor);
+        assert_eq!(sensor.data.contract.apw_level, ApwLevel::Context);
         let text = sensor.to_toml().expect("serialise");
         assert!(text.contains("[measurement.ranges]") && text.contains("[data.contract]"));
         assert_eq!(toml::from_str::<NpeConfig>(&text).ok(), Some(sensor));
         // The defaults write nothing new: configs of earlier runs read back the same.
-        let plain = NpeConfig::device().to_toml().expect("serialise");
+        let plain = NpeConfig::paper().to_toml().expect("serialise");
         assert!(!plain.contains("measurement") && !plain.contains("contract"));
         let partial: NpeConfig = toml::from_str("[flow]\ntransforms = 2\n").expect("partial");
         assert_eq!(partial.flow.transforms, 2);

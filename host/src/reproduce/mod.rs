@@ -488,6 +488,7 @@ fn export_stage(
             context_rank: None,
             context_balance: 0.0,
             noise_floor: true,
+            bounds: true,
             out: ctm.clone(),
             progress: !quiet,
         };

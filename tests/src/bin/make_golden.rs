@@ -9,7 +9,7 @@
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::golden::{self, CaseHeader};
 use cardiotwin_shared::resample::Resampler;
-use cardiotwin_shared::{SignalKind, WINDOW_LEN};
+use cardiotwin_shared::{Condition, SignalKind, WINDOW_LEN};
 use cardiotwin_tests::synth::{Shape, signal};
 use std::path::PathBuf;
 
@@ -25,6 +25,8 @@ struct Spec {
     seconds: Option<f64>,
     hr: f64,
     corrupt: Corrupt,
+    // The window's conditioning (a format-4 model's input contract).
+    condition: Condition,
 }
 
 #[derive(Clone, Copy)]
@@ -66,6 +68,7 @@ fn spec(name: &'static str, kind: SignalKind, rate: u32) -> Spec {
         seconds: None,
         hr: 72.0,
         corrupt: Corrupt::None,
+        condition: Condition::Keep,
     }
 }
 
@@ -155,6 +158,24 @@ fn specs() -> Vec<Spec> {
             seconds: Some(10.24),
             ..spec("err_offset_bcg", Bcg, 250)
         },
+        // The input contract's conditioning (appended, so the cases above keep their
+        // samples): the APW centred with its level handed over, the PPG normalised
+        // with ln RMS handed over (two windows: the scalar per window), the BCG
+        // normalised at a sensor rate.
+        Spec {
+            condition: Condition::Centre,
+            seconds: Some(10.24),
+            ..spec("apw_250_centred", Apw, 250)
+        },
+        Spec {
+            condition: Condition::NormaliseLn,
+            windows: 2,
+            ..spec("ppg_100_normalised_ln", Ppg, 100)
+        },
+        Spec {
+            condition: Condition::Normalise,
+            ..spec("bcg_64_normalised", Bcg, 64)
+        },
     ]
 }
 
@@ -188,7 +209,7 @@ fn golden_bytes() -> Result<(Vec<u8>, usize)> {
         max_raw = max_raw.max(raw.len());
         let h = CaseHeader {
             name: CaseHeader::name_from(s.name),
-            kind: u32::from(s.kind.code()),
+            kind: u32::from(s.kind.code()) | u32::from(s.condition.code()) << 8,
             rate_hz: s.rate,
             offset: s.offset,
             windows: s.windows,

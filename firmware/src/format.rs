@@ -8,7 +8,8 @@
 //! Version 4 is the version-3 payload followed by an [`Extension`]: a list of tagged
 //! records ([`Record::Inputs`]: each input's window conditioning and the
 //! int16 quantiser of the scalar it hands to the flow's context; [`Record::Bounds`]:
-//! the bounds every posterior draw must stay inside). A version-3 file
+//! the bounds every posterior draw must stay inside; [`Record::Guard`]: the
+//! out-of-distribution guard on the flow's context). A version-3 file
 //! has no extension and loads as it always did; the exporter writes version 3
 //! whenever no record is needed, so older models and their digests stay valid. A new
 //! record kind is a new variant at the end: files written before it still decode.
@@ -304,10 +305,33 @@ pub struct Bound {
     pub hi: f32,
 }
 
+/// The out-of-distribution guard: the Mahalanobis distance of an observation's flow
+/// context from the contexts of the training windows, `d² = Σ_k y_k²` with
+/// `y_k = row_scale[k] · Σ_{j≤k} whiten[k][j] · (x_j − mean[j])`, `x` the int16
+/// context (projection output, or the features without one) as plain numbers and
+/// `whiten` the inverse Cholesky factor of the training contexts' covariance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Guard<'a> {
+    /// Mean context of the training windows `[C]`.
+    #[serde(borrow)]
+    pub mean: Le<'a, f32>,
+    /// Lower-triangular rows of the whitening matrix, packed (`C(C+1)/2` int8).
+    #[serde(borrow)]
+    pub whiten: Le<'a, i8>,
+    /// Scale of each whitening row `[C]`.
+    #[serde(borrow)]
+    pub row_scale: Le<'a, f32>,
+    /// `d²` above which the observation lies outside the training windows (set on
+    /// held-out simulations at the false-alarm rate below).
+    pub threshold: f32,
+    /// The false-alarm rate the threshold was set at, on held-out simulations.
+    pub false_alarm: f32,
+}
+
 /// One record of the format-4 extension (the loader decodes the records by their
 /// variant index, `crate::model`'s `TAG_*`: keep the order, append new kinds).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum Record {
+pub enum Record<'a> {
     /// Per input (model order): its conditioning. The scalars go to the
     /// concatenated features after every CNN's features, in input order.
     Inputs(Vec<InputConditioning, MAX_SIGNALS>),
@@ -315,11 +339,15 @@ pub enum Record {
     /// prior's support for a prior parameter, the training range widened by a
     /// margin for the others).
     Bounds(Vec<Bound, MAX_DIM>),
+    /// The out-of-distribution guard on the flow's context.
+    #[serde(borrow)]
+    Guard(Guard<'a>),
 }
 
 /// The format-4 extension after the version-3 payload.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-pub struct Extension {
+pub struct Extension<'a> {
     /// Records, each kind at most once.
-    pub records: Vec<Record, MAX_RECORDS>,
+    #[serde(borrow)]
+    pub records: Vec<Record<'a>, MAX_RECORDS>,
 }

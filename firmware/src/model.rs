@@ -4,7 +4,7 @@
 //! inference code can never index out of bounds or overflow on a model that loaded.
 
 use crate::format::{
-    self, Bound, Cnn, Conv, InputConditioning, Linear, MadeLayer, Payload, Requant,
+    self, Bound, Cnn, Conv, Guard, InputConditioning, Linear, MadeLayer, Payload, Requant,
 };
 use crate::kernels::requant::FAST_MIN_SHIFT;
 use crate::le::Le;
@@ -107,6 +107,7 @@ pub struct Model<'a> {
     version: u16,
     cond: heapless::Vec<InputConditioning, MAX_SIGNALS>,
     bounds: heapless::Vec<Bound, MAX_DIM>,
+    guard: Option<Guard<'a>>,
     kinds: heapless::Vec<SignalKind, MAX_SIGNALS>,
     per_signal: heapless::Vec<usize, MAX_SIGNALS>,
     scalars: usize,
@@ -846,6 +847,7 @@ fn empty_in_writes_every_field(m: Model<'_>) {
         version: _,
         cond: _,
         bounds: _,
+        guard: _,
         kinds: _,
         per_signal: _,
         scalars: _,
@@ -877,6 +879,7 @@ fn empty_in<'s, 'a>(slot: &'s mut MaybeUninit<Model<'a>>) -> &'s mut Model<'a> {
         addr_of_mut!((*m).version).write(0);
         addr_of_mut!((*m).cond).write(heapless::Vec::new());
         addr_of_mut!((*m).bounds).write(heapless::Vec::new());
+        addr_of_mut!((*m).guard).write(None);
         addr_of_mut!((*m).kinds).write(heapless::Vec::new());
         addr_of_mut!((*m).per_signal).write(heapless::Vec::new());
         addr_of_mut!((*m).scalars).write(0);
@@ -916,10 +919,42 @@ pub fn parse_payload_into<'a, 's>(
     Ok(m)
 }
 
+/// Validates the guard against a context of `c` values.
+fn check_guard(g: &Guard<'_>, c: usize) -> Result<(), LoadError> {
+    check(
+        g.mean.is_whole() && g.mean.len() == c && g.mean.iter().all(|v| v.is_finite()),
+        "extension.guard.mean",
+        "one finite f32 per context value",
+    )?;
+    check(
+        g.whiten.len() == c * (c + 1) / 2,
+        "extension.guard.whiten",
+        "C(C+1)/2 int8 values (the lower triangle)",
+    )?;
+    check(
+        g.row_scale.is_whole()
+            && g.row_scale.len() == c
+            && g.row_scale.iter().all(|v| v.is_finite() && v >= 0.0),
+        "extension.guard.row_scale",
+        "one finite, non-negative f32 per context value",
+    )?;
+    check(
+        g.threshold.is_finite() && g.threshold > 0.0,
+        "extension.guard.threshold",
+        "finite and > 0",
+    )?;
+    check(
+        g.false_alarm > 0.0 && g.false_alarm < 1.0,
+        "extension.guard.false_alarm",
+        "a rate in (0, 1)",
+    )
+}
+
 /// Record tags of the format-4 extension (postcard's variant indices of
 /// [`crate::format::Record`], in declaration order).
 const TAG_INPUTS: u32 = 0;
 const TAG_BOUNDS: u32 = 1;
+const TAG_GUARD: u32 = 2;
 
 /// The format-4 extension ([`crate::format::Extension`]) decoded from `de` straight into `m`, record
 /// by record (postcard writes the list length, then per record its variant index and
@@ -934,7 +969,7 @@ fn decode_extension<'a>(de: &mut De<'a>, m: &mut Model<'a>) -> Result<(), LoadEr
         "extension.records",
         "1..=4 records (a model without one is version 3)",
     )?;
-    let (mut inputs, mut bounds) = (false, false);
+    let (mut inputs, mut bounds, mut guard) = (false, false, false);
     for _ in 0..records {
         let mut tag = 0u32;
         field(de, &mut tag)?;
@@ -994,6 +1029,12 @@ fn decode_extension<'a>(de: &mut De<'a>, m: &mut Model<'a>) -> Result<(), LoadEr
                     "finite with lo < hi",
                 )?;
             }
+            TAG_GUARD => {
+                check(!guard, "extension.records", "each record kind at most once")?;
+                guard = true;
+                // Its shapes depend on the context size: checked after `validate`.
+                m.guard = Some(Guard::deserialize(&mut *de).map_err(malformed)?);
+            }
             _ => {
                 return Err(LoadError::Malformed {
                     what: "unknown extension record (written by a newer exporter)",
@@ -1027,6 +1068,7 @@ fn decode_into<'a>(payload: &'a [u8], version: u16, m: &mut Model<'a>) -> Result
     m.version = version;
     m.cond.clear();
     m.bounds.clear();
+    m.guard = None;
     if version >= 4 {
         decode_extension(&mut de, m)?;
     }
@@ -1048,6 +1090,9 @@ fn decode_into<'a>(payload: &'a [u8], version: u16, m: &mut Model<'a>) -> Result
     let (features, context) = validate(&m.p, m.scalars, &mut m.per_signal)?;
     m.features = features;
     m.context = context;
+    if let Some(g) = &m.guard {
+        check_guard(g, context)?;
+    }
     m.kinds.clear();
     for i in &m.p.inputs {
         m.kinds
@@ -1111,6 +1156,12 @@ impl<'a> Model<'a> {
     /// every version-3 model).
     pub fn bounds(&self) -> &[Bound] {
         &self.bounds
+    }
+
+    /// The out-of-distribution guard on the flow's context, if the model has one
+    /// ([`Model::context_distance`]).
+    pub fn guard(&self) -> Option<&Guard<'a>> {
+        self.guard.as_ref()
     }
 
     /// Context scalars the inputs hand to the flow (0 for a version-3 model).

@@ -278,6 +278,19 @@ impl Scratch {
         self.drawn
     }
 
+    /// The int16 flow context of the last embedded observation of `model` (its
+    /// projection output, or its features without a projection): what the guard
+    /// ([`Model::context_distance`]) measures.
+    pub fn context(&self, model: &Model<'_>) -> &[i16] {
+        let c = model.context_size();
+        let all: &[i16] = if model.payload().projection.is_some() {
+            &self.ctx16
+        } else {
+            &self.feats
+        };
+        all.get(..c).unwrap_or(&[])
+    }
+
     /// The int16 CNN features of the last [`Model::embed`].
     pub fn features(&self) -> &[i16] {
         &self.feats
@@ -551,6 +564,41 @@ impl<'a> Model<'a> {
         flow::context_terms(self, ctx, unsafe { &mut shared.flow })?;
         scratch.embedded = true;
         Ok(())
+    }
+
+    /// The guard's squared Mahalanobis distance ([`crate::format::Guard`]) of the
+    /// observation last embedded into `scratch` from the training windows' contexts,
+    /// or `None` for a model without a guard. Above [`Model::guard`]'s threshold the
+    /// observation lies outside what the model was trained on.
+    pub fn context_distance(&self, scratch: &Scratch) -> Result<Option<f32>, InferError> {
+        let Some(g) = self.guard() else {
+            return Ok(None);
+        };
+        if !scratch.embedded {
+            return Err(InferError::NotEmbedded);
+        }
+        let c = self.context_size();
+        let x = if self.payload().projection.is_some() {
+            scratch.ctx16.get(..c)
+        } else {
+            scratch.feats.get(..c)
+        }
+        .ok_or(InferError::Internal { what: "context" })?;
+        let w = g.whiten.as_i8();
+        let (mut d2, mut at) = (0.0f32, 0usize);
+        for k in 0..c {
+            let row = w
+                .get(at..at + k + 1)
+                .ok_or(InferError::Internal { what: "guard" })?;
+            let mut acc = 0.0f32;
+            for (j, (&wv, &xv)) in row.iter().zip(x).enumerate() {
+                acc += f32::from(wv) * (f32::from(xv) - g.mean.at(j, 0.0));
+            }
+            at += k + 1;
+            let y = acc * g.row_scale.at(k, 0.0);
+            d2 += y * y;
+        }
+        Ok(Some(d2))
     }
 
     /// Draws `n` samples for the observation last embedded into `scratch`: `samples`

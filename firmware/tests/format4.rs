@@ -181,7 +181,7 @@ fn bits(v: &[f32]) -> Vec<u32> {
 }
 
 /// The version-3 part of a format-4 file's payload, and its extension.
-fn split_payload(bytes: &[u8]) -> (Vec<u8>, Extension) {
+fn split_payload(bytes: &[u8]) -> (Vec<u8>, Extension<'static>) {
     let payload = &bytes[format::HEADER_LEN..];
     let m = parse_payload_v(payload, 4).expect("v4 payload");
     let ext = Extension {
@@ -407,4 +407,72 @@ fn broken_bounds_are_named_errors() {
         field(vec![format::Bound { lo: 0.0, hi: 1.0 }; spec.dim - 1]),
         "extension.bounds"
     );
+}
+
+/// The guard: fitted to the quantised model's contexts of training windows, its
+/// threshold set on held-out ones; the device's distance equals the exporter's bit
+/// for bit, genuine held-out windows pass at about the stated rate, and white noise
+/// in one input is flagged far more often.
+#[test]
+fn the_guard_measures_the_distance_the_exporter_set_its_threshold_on() {
+    let spec = synthetic::SyntheticSpec::small();
+    let (mut fm, plain) = quantised(&spec, 17);
+    let m = load(&plain).expect("load");
+    let mut s = Box::new(Scratch::new());
+    let context = |m: &cardiotwin_firmware::Model<'_>, w: &[Vec<f32>], s: &mut Scratch| {
+        let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
+        m.embed(&refs, s).expect("embed");
+        s.context(m)
+            .iter()
+            .map(|&v| f32::from(v))
+            .collect::<Vec<f32>>()
+    };
+    let train: Vec<Vec<f32>> = (0..300)
+        .map(|c| context(&m, &synthetic::windows(spec.signals, 1000 + c), &mut s))
+        .collect();
+    let held: Vec<Vec<f32>> = (0..200)
+        .map(|c| context(&m, &synthetic::windows(spec.signals, 5000 + c), &mut s))
+        .collect();
+    let g = build::fit_guard(&train, 1e-3).expect("fit");
+    let d: Vec<f32> = held.iter().map(|x| build::guard_distance(&g, x)).collect();
+    let g = build::with_threshold(g, &d, 0.05).expect("threshold");
+    fm.guard = Some(g.clone());
+    let cal = synthetic::calibration(&fm, 16, 18);
+    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    assert_eq!(version(&bytes), 4);
+    let m = load(&bytes).expect("load guarded");
+    assert_eq!(m.guard().map(|g| g.threshold), Some(g.threshold));
+    // Device = exporter, bit for bit, on fresh windows.
+    let mut fired = 0;
+    for c in 0..100u64 {
+        let w = synthetic::windows(spec.signals, 9000 + c);
+        let x = context(&m, &w, &mut s);
+        let dev = m.context_distance(&s).expect("distance").expect("guarded");
+        assert_eq!(dev.to_bits(), build::guard_distance(&g, &x).to_bits());
+        fired += usize::from(dev > g.threshold);
+    }
+    println!("guard on genuine synthetic windows: {fired} of 100 fired (threshold at 5 %)");
+    assert!(fired <= 15, "{fired} of 100 genuine windows fired");
+    // White noise in the first input.
+    let mut rng = cardiotwin_firmware::rng::Rng::new(3);
+    let mut noisy = 0;
+    for c in 0..20u64 {
+        let mut w = synthetic::windows(spec.signals, 9000 + c);
+        w[0].iter_mut().for_each(|v| *v = 3.0 * rng.normal());
+        context(&m, &w, &mut s);
+        let dev = m.context_distance(&s).expect("distance").expect("guarded");
+        noisy += usize::from(dev > g.threshold);
+    }
+    println!("guard on white noise in one input: {noisy} of 20 fired");
+    // A random-weight model's context is not trained to tell noise from a pulse;
+    // still, a guard that measured nothing would fire on ~5 % (1 of 20) here. The
+    // trained model's detection rates are in `docs/notes/ood-guard.md`.
+    assert!(noisy >= 10, "white noise flagged in only {noisy} of 20");
+    // A model without a guard says so; a broken guard is a named error.
+    assert_eq!(load(&plain).expect("plain").context_distance(&s), Ok(None));
+    let mut bad = fm.clone();
+    if let Some(g) = bad.guard.as_mut() {
+        g.threshold = f32::NAN;
+    }
+    assert!(build::quantize(&bad, &cal, &QuantizeOptions::default()).is_err());
 }

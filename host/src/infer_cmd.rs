@@ -111,9 +111,28 @@ pub struct InferReport {
     pub quality: Vec<ChannelQuality>,
     /// The inputs' heart rates agree.
     pub hr_agreement: bool,
-    /// `ok`, or `suspect` when a quality check fired or the heart rates disagree: the
-    /// posterior is then not to be trusted.
+    /// The model's out-of-distribution guard on the flow's context, if it has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub guard: Option<GuardResult>,
+    /// Fraction of the posterior draws inside the model's bounds (1 without bounds;
+    /// the others were drawn again).
+    pub acceptance: f64,
+    /// `ok`, or `suspect` when a quality check or the guard fired or the heart rates
+    /// disagree: the posterior is then not to be trusted.
     pub verdict: &'static str,
+}
+
+/// The guard's reading of one observation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GuardResult {
+    /// Squared Mahalanobis distance of the context from the training windows'.
+    pub distance: f32,
+    /// Threshold (set at `false_alarm` on held-out simulations).
+    pub threshold: f32,
+    /// False-alarm rate of the threshold.
+    pub false_alarm: f32,
+    /// `distance > threshold`.
+    pub outside: bool,
 }
 
 /// The signal-quality checks of one input window.
@@ -280,7 +299,7 @@ pub fn infer(
     let mut theta = vec![0.0f32; samples * d];
     let mut log_q = vec![0.0f32; samples];
     let mut scratch = Box::new(Scratch::new());
-    model
+    let stats = model
         .posterior_scalars(
             &refs,
             &scalars,
@@ -309,7 +328,23 @@ pub fn infer(
         })
         .collect();
     let (quality, hr_agreement) = quality_of(&needed, &windows);
-    let suspect = !hr_agreement || quality.iter().any(|q| !q.flags.is_empty());
+    let guard = match (
+        model
+            .context_distance(&scratch)
+            .map_err(|e| anyhow::anyhow!("the guard of {model_name}: {e}"))?,
+        model.guard(),
+    ) {
+        (Some(distance), Some(g)) => Some(GuardResult {
+            distance,
+            threshold: g.threshold,
+            false_alarm: g.false_alarm,
+            outside: distance > g.threshold,
+        }),
+        _ => None,
+    };
+    let suspect = !hr_agreement
+        || quality.iter().any(|q| !q.flags.is_empty())
+        || guard.as_ref().is_some_and(|g| g.outside);
     Ok(InferReport {
         model: model_name.to_string(),
         signals: needed.iter().map(|k| k.name().to_string()).collect(),
@@ -320,6 +355,8 @@ pub fn infer(
         biomarkers,
         quality,
         hr_agreement,
+        guard,
+        acceptance: stats.samples as f64 / stats.drawn.max(1) as f64,
         verdict: if suspect { "suspect" } else { "ok" },
     })
 }
@@ -393,6 +430,21 @@ pub fn table(r: &InferReport) -> String {
             if r.hr_agreement { "agree" } else { "DISAGREE" }
         ));
     }
+    if let Some(g) = &r.guard {
+        s.push_str(&format!(
+            "guard: context distance {:.1} (threshold {:.1}, {:.0} % false alarms on held-out simulations): {}\n",
+            g.distance,
+            g.threshold,
+            100.0 * g.false_alarm,
+            if g.outside { "OUTSIDE the training windows" } else { "inside" }
+        ));
+    }
+    if r.acceptance < 1.0 {
+        s.push_str(&format!(
+            "bounds: {:.1} % of the draws fell inside the model's bounds (the rest were drawn again)\n",
+            100.0 * r.acceptance
+        ));
+    }
     s.push_str(&format!("verdict: {}\n", r.verdict));
     s
 }
@@ -430,7 +482,7 @@ pub fn run(args: &InferArgs) -> Result<()> {
     }
     if args.strict && report.verdict != "ok" {
         bail!(
-            "--strict: the signal-quality verdict is '{}' (see the quality lines above)",
+            "--strict: the verdict is '{}' (see the quality and guard lines above)",
             report.verdict
         );
     }

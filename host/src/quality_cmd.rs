@@ -23,6 +23,7 @@ use crate::npe::measurement::{
 };
 use anyhow::{Result, bail};
 use cardiotwin_shared::biquad::Cascade;
+use cardiotwin_shared::pipeline::finish_window;
 use cardiotwin_shared::quality::{Flags, Quality, Thresholds, agreement, assess};
 use cardiotwin_shared::window::remove_baseline;
 use cardiotwin_shared::{Affine, SignalConfig, SignalKind, WINDOW_LEN};
@@ -46,6 +47,11 @@ pub struct QualityArgs {
     /// Sensor seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also measure an exported model's whole verdict (its guard on the flow's
+    /// context, with the signal-quality checks): the same genuine and broken windows
+    /// through the model's preprocessing, one input broken at a time.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Print the rates as JSON.
     #[arg(long)]
     pub json: bool,
@@ -153,6 +159,161 @@ fn window(rec: &Records, slot: usize, r: usize, sensor: Option<&SensorDraw>) -> 
         &mut w,
     )?;
     Ok(w)
+}
+
+/// What the model's verdict says about one observation (band-limited windows in
+/// model order): the guard fired, a signal-quality check fired.
+fn verdict(
+    model: &cardiotwin_firmware::Model<'_>,
+    windows: &[Vec<f32>],
+    t: &Thresholds,
+    scratch: &mut cardiotwin_firmware::Scratch,
+) -> Result<(bool, bool)> {
+    let kinds = model.signals();
+    let qs: Vec<Quality> = kinds
+        .iter()
+        .zip(windows)
+        .map(|(&k, w)| assess(k, w, t))
+        .collect();
+    let sqi = qs.iter().any(|q| !q.flags.ok()) || !agreement(&qs, t);
+    let mut inputs = Vec::with_capacity(windows.len());
+    let mut scalars = Vec::new();
+    for (i, w) in windows.iter().enumerate() {
+        let mut x = w.clone();
+        scalars.extend(finish_window(
+            &mut x,
+            &model.signal_config(i),
+            &model.conditioning(i),
+        ));
+        inputs.push(x);
+    }
+    let refs: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
+    model
+        .embed_scalars(&refs, &scalars, scratch)
+        .map_err(|e| anyhow::anyhow!("embedding: {e}"))?;
+    let d = model
+        .context_distance(scratch)
+        .map_err(|e| anyhow::anyhow!("guard: {e}"))?;
+    let fired = match (d, model.guard()) {
+        (Some(d), Some(g)) => d > g.threshold,
+        _ => false,
+    };
+    Ok((fired, sqi))
+}
+
+/// One verdict rate: `flagged` counts observations whose verdict is `suspect`
+/// (guard or signal quality), `by_flag` each of the two.
+fn verdict_rate(combo: &str, case: String, kind: &'static str, v: &[(bool, bool)]) -> Rate {
+    let mut by_flag = BTreeMap::new();
+    by_flag.insert("guard", v.iter().filter(|x| x.0).count());
+    by_flag.insert("signal quality", v.iter().filter(|x| x.1).count());
+    Rate {
+        signal: format!("model {combo}"),
+        case,
+        kind,
+        n: v.len(),
+        flagged: v.iter().filter(|x| x.0 || x.1).count(),
+        by_flag,
+    }
+}
+
+/// The verdict rates of `model` on the records `rec`: genuine observations as
+/// simulated and through the measurement model, then each input in turn broken
+/// (white noise, a flat line with spikes, inverted, time-reversed, a tenth of its
+/// rate, and the BCG in the PPG slot) beside the others' genuine sensor windows.
+fn model_rates(
+    model: &cardiotwin_firmware::Model<'_>,
+    rec: &Records,
+    seed: u64,
+    t: &Thresholds,
+) -> Result<Vec<Rate>> {
+    let kinds: Vec<SignalKind> = model.signals().to_vec();
+    let combo = kinds.iter().map(|k| k.name()).collect::<Vec<_>>().join("+");
+    let slots = kinds
+        .iter()
+        .map(|&k| rec.slot(k))
+        .collect::<Result<Vec<_>>>()?;
+    let sensor_cfg = MeasurementConfig {
+        model: MeasurementKind::Sensor,
+        ranges: SensorRanges::default(),
+    };
+    let mut scratch = Box::new(cardiotwin_firmware::Scratch::new());
+    let mut clean = Vec::new();
+    let mut sensed = Vec::new();
+    let mut broken: BTreeMap<String, Vec<(bool, bool)>> = BTreeMap::new();
+    for r in 0..rec.len() {
+        let draws = draw_all(&sensor_cfg, &kinds, seed, rec.index[r]);
+        let plain = slots
+            .iter()
+            .map(|&s| window(rec, s, r, None))
+            .collect::<Result<Vec<_>>>()?;
+        let genuine = slots
+            .iter()
+            .zip(&draws)
+            .map(|(&s, d)| window(rec, s, r, Some(d)))
+            .collect::<Result<Vec<_>>>()?;
+        clean.push(verdict(model, &plain, t, &mut scratch)?);
+        sensed.push(verdict(model, &genuine, t, &mut scratch)?);
+        let mut rng = crate::npe::rng::Rng::derived(&[seed, rec.index[r], 0x6A4E]);
+        for (i, &kind) in kinds.iter().enumerate() {
+            let w = &plain[i];
+            let rms = (w.iter().map(|v| v * v).sum::<f32>() / w.len() as f32).sqrt();
+            let mut noise: Vec<f32> = (0..WINDOW_LEN).map(|_| rng.normal() as f32 * rms).collect();
+            let mut c = Cascade::new(&SignalConfig::default_for(kind).band);
+            noise.iter_mut().for_each(|v| *v = c.step(*v));
+            let mut spikes = vec![0.0f32; WINDOW_LEN];
+            for _ in 0..4 {
+                spikes[rng.below(WINDOW_LEN as u64) as usize] = 10.0 * rms.max(1e-3);
+            }
+            let inverted: Vec<f32> = w.iter().map(|v| -v).collect();
+            let mut reversed = w.clone();
+            reversed.reverse();
+            let tenth = SensorDraw {
+                clock_error: -0.9,
+                ..SensorDraw::identity()
+            };
+            let slow = window(rec, slots[i], r, Some(&tenth))?;
+            let mut cases = vec![
+                ("white noise", noise),
+                ("flat line with spikes", spikes),
+                ("inverted", inverted),
+                ("time-reversed", reversed),
+                ("rate declared 10x too low", slow),
+            ];
+            if kind == SignalKind::Ppg {
+                let view = rec.view(rec.slot(SignalKind::Bcg)?, r);
+                let band = SignalConfig::default_for(SignalKind::Ppg);
+                let mut c = Cascade::new(&band.band);
+                let x: Vec<f32> = view.main.iter().map(|v| c.step(*v)).collect();
+                let start = rec.max_offset as usize;
+                let mut b = x[start..start + WINDOW_LEN].to_vec();
+                remove_baseline(&mut b, band.baseline);
+                cases.push(("BCG in the PPG slot", b));
+            }
+            for (name, bad) in cases {
+                let mut obs = genuine.clone();
+                obs[i] = bad;
+                let v = verdict(model, &obs, t, &mut scratch)?;
+                broken
+                    .entry(format!("{name} ({})", kind.name()))
+                    .or_default()
+                    .push(v);
+            }
+        }
+    }
+    let mut rates = vec![
+        verdict_rate(&combo, "simulated".into(), "false_alarm", &clean),
+        verdict_rate(
+            &combo,
+            "through the measurement model".into(),
+            "false_alarm",
+            &sensed,
+        ),
+    ];
+    for (case, v) in broken {
+        rates.push(verdict_rate(&combo, case, "detection", &v));
+    }
+    Ok(rates)
 }
 
 /// Measures every rate on the validation records of `dataset`.
@@ -294,6 +455,19 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
         "detection",
         &swapped,
     ));
+    if let Some(path) = &args.model {
+        let bytes = std::fs::read(path)
+            .map_err(|e| anyhow::anyhow!("cannot read model {}: {e}", path.display()))?;
+        let model = cardiotwin_firmware::load(&bytes)
+            .map_err(|e| anyhow::anyhow!("{} is not a usable model: {e}", path.display()))?;
+        if model.guard().is_none() {
+            bail!(
+                "{} has no guard (export it without --no-guard)",
+                path.display()
+            );
+        }
+        rates.extend(model_rates(&model, &rec, args.seed, &t)?);
+    }
     Ok(QualityReport {
         dataset: args.dataset.display().to_string(),
         split: args.split.name().to_string(),

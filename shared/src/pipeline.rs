@@ -150,9 +150,10 @@ pub fn preprocess_window(
     Preprocessor::new(rate_hz, cfg)?.window(raw, offset, out)
 }
 
-/// Baseline removal, the conditioning, then affine scaling, shared by both forms;
-/// returns the conditioning's standardised scalar.
-fn finish_window(w: &mut [f32], cfg: &SignalConfig, cond: &Conditioning) -> Option<f32> {
+/// Baseline removal, the conditioning, then affine scaling, shared by both forms
+/// (public for callers that hold a band-limited window already); returns the
+/// conditioning's standardised scalar.
+pub fn finish_window(w: &mut [f32], cfg: &SignalConfig, cond: &Conditioning) -> Option<f32> {
     remove_baseline(w, cfg.baseline);
     let scalar = cond.apply(w);
     apply_affine(w, cfg.affine);

@@ -42,6 +42,25 @@ fn qemu_posterior_samples_are_bit_identical_to_the_host_library() {
     model
         .posterior_scalars(&refs, &scalars, SAMPLES, SEED, &mut s, &mut th, &mut lq)
         .unwrap();
+    // The bounds' rejections and the guard's distance are the host's too.
+    assert_eq!(j["drawn"].as_u64(), Some(s.drawn() as u64), "draws made");
+    match model.context_distance(&s).unwrap() {
+        Some(dist) => {
+            let g = &j["guard"];
+            let board = g["distance"].as_f64().unwrap();
+            assert!(
+                (board - f64::from(dist)).abs() <= 1e-4 * (1.0 + board.abs()),
+                "guard distance {board} on the board, {dist} on the host"
+            );
+            let threshold = model.guard().map(|g| g.threshold).unwrap();
+            assert_eq!(g["outside"].as_bool(), Some(dist > threshold));
+            println!(
+                "qemu-infer guard: distance {dist:.2} (threshold {threshold:.2}), {} draws for {SAMPLES}",
+                s.drawn()
+            );
+        }
+        None => assert!(j["guard"].is_null()),
+    }
     let digest = format!("{:016x}", demo_infer::digest(&th, &lq));
     assert_eq!(
         j["digest"],

@@ -111,6 +111,13 @@ fn main() -> ! {
     if let Err(e) = r {
         fail("context", Failure::Infer(e));
     }
+    // The out-of-distribution guard on the context (counted with the CNN stage).
+    let (r, n) = counter.measure(|| model.context_distance(scratch));
+    i_cnn += n;
+    let distance = match r {
+        Ok(d) => d,
+        Err(e) => fail("guard", Failure::Infer(e)),
+    };
     peaks[2] = peaks[2].max(board::stack_peak_bytes());
     board::repaint_stack();
     let (r, i_flow) = counter.measure(|| model.sample_in_scratch(SAMPLES, SEED, scratch));
@@ -128,21 +135,40 @@ fn main() -> ! {
     peaks[4] = peaks[4].max(board::stack_peak_bytes());
     board::repaint_stack();
     let digest = demo_infer::digest(th, log_q);
+    // The samples borrow the scratch until here.
+    let drawn = scratch.drawn();
     let crc = MODEL
         .get(10..14)
         .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .unwrap_or(0);
     hprint!(
-        "{{\"board\":\"mps2-an386\",\"model\":\"{}\",\"model_bytes\":{},\"model_crc\":\"{:08x}\",\"samples\":{},\"seed\":{},\"dim\":{},\"saturated_inputs\":{},\"digest\":\"{:016x}\",\"summaries\":[",
+        "{{\"board\":\"mps2-an386\",\"model\":\"{}\",\"model_bytes\":{},\"model_crc\":\"{:08x}\",\"samples\":{},\"drawn\":{},\"seed\":{},\"dim\":{},\"saturated_inputs\":{},\"digest\":\"{:016x}\",",
         MODEL_NAME,
         MODEL.len(),
         crc,
         SAMPLES,
+        drawn,
         SEED,
         d,
         saturated,
         digest
     );
+    match (distance, model.guard()) {
+        (Some(v), Some(g)) => {
+            hprint!("\"guard\":{{\"outside\":{}", v > g.threshold);
+            for (key, x) in [("distance", v), ("threshold", g.threshold)] {
+                match demo_infer::fixed4(x) {
+                    Some((neg, i, f)) => {
+                        hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f)
+                    }
+                    None => hprint!(",\"{}\":null", key),
+                }
+            }
+            hprint!("{}", "},");
+        }
+        _ => hprint!("\"guard\":null,"),
+    }
+    hprint!("\"summaries\":[");
     for (j, s) in sums.iter().enumerate() {
         let (name, unit) = model.biomarker(j);
         hprint!(

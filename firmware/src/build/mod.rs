@@ -10,6 +10,7 @@
 //! x_{perms[t−1][j]}` before transform `t > 0`; base N(0, I).
 
 mod float;
+mod guard;
 mod optq;
 mod quant;
 pub mod synthetic;
@@ -19,6 +20,7 @@ use alloc::vec::Vec;
 use cardiotwin_shared::{Conditioning, SignalConfig, SignalKind};
 
 pub use float::{float_features, float_features_scalars, float_posterior, float_posterior_scalars};
+pub use guard::{GuardSpec, fit_guard, guard_distance, with_threshold};
 pub use quant::quantize;
 
 /// One convolution (no padding), ReLU after it.
@@ -135,6 +137,9 @@ pub struct FloatModel {
     /// `[lo, hi]` per biomarker (flow order, physical units) that every posterior draw
     /// must stay inside (rejection), or empty: no bounds.
     pub bounds: Vec<[f32; 2]>,
+    /// The out-of-distribution guard on the quantised model's context
+    /// ([`fit_guard`]), or `None`.
+    pub guard: Option<GuardSpec>,
 }
 
 impl FloatModel {

@@ -15,8 +15,8 @@ use super::float::{Prepared, SortedLayer, alpha, made_forward, max_pool};
 use super::optq::{Compensator, SecondMoment};
 use super::{BuildError, Calibration, FloatModel, QuantizeOptions, invalid};
 use crate::format::{
-    self, Biomarker, Bound, Cnn, Conv, Extension, Flow, Input, InputConditioning, Linear, Made,
-    MadeLayer, Payload, Record, Requant,
+    self, Biomarker, Bound, Cnn, Conv, Extension, Flow, Guard, Input, InputConditioning, Linear,
+    Made, MadeLayer, Payload, Record, Requant,
 };
 use crate::kernels::dsp::reorder_made_row;
 use crate::kernels::requant::{FAST_MIN_SHIFT, encode, encode_min_shift};
@@ -763,6 +763,13 @@ pub fn quantize(
         .map_err(|e| invalid("payload", format!("postcard: {e}")))?;
     // Version 4 only when a record is needed, so every model without conditioning
     // keeps its version-3 bytes.
+    let guard_bytes = model.guard.as_ref().map(|g| {
+        (
+            bytes_f32(&g.mean),
+            bytes_i8(&g.whiten),
+            bytes_f32(&g.row_scale),
+        )
+    });
     let mut version = format::OLDEST_FORMAT_VERSION;
     let mut ext = Extension::default();
     if (0..ns).any(|i| model.conditioning(i) != Conditioning::KEEP) {
@@ -799,6 +806,23 @@ pub fn quantize(
         }
         ext.records
             .push(Record::Bounds(b))
+            .map_err(|_| cap("extension.records"))?;
+    }
+    if let (Some(g), Some((mean, whiten, row_scale))) = (&model.guard, &guard_bytes) {
+        if !(g.threshold.is_finite() && g.threshold > 0.0) {
+            return Err(invalid(
+                "guard.threshold",
+                "set it on held-out windows (build::with_threshold) before quantising",
+            ));
+        }
+        ext.records
+            .push(Record::Guard(Guard {
+                mean: Le::new(mean),
+                whiten: Le::new(whiten),
+                row_scale: Le::new(row_scale),
+                threshold: g.threshold,
+                false_alarm: g.false_alarm,
+            }))
             .map_err(|_| cap("extension.records"))?;
     }
     if !ext.records.is_empty() {

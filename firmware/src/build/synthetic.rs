@@ -272,6 +272,7 @@ pub fn model(spec: &SyntheticSpec, seed: u64) -> FloatModel {
         },
         biomarkers,
         bounds: Vec::new(),
+        guard: None,
     }
 }
 

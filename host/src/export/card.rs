@@ -4,6 +4,7 @@
 use super::bounds::BoundEntry;
 use super::calibrate::CalibrationInfo;
 use super::fidelity::Fidelity;
+use super::guard::GuardInfo;
 use super::lowrank::LowRank;
 use crate::npe::ParamCounts;
 use crate::npe::train::DatasetRef;
@@ -83,6 +84,9 @@ pub struct ModelCard {
     /// a version-3 model).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub bounds: Vec<BoundEntry>,
+    /// The out-of-distribution guard (`export::guard`), if the model has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guard: Option<GuardInfo>,
     /// Fraction of the quantised model's draws on the fidelity test cases that fell
     /// inside the bounds (the rest were drawn again); absent without bounds.
     #[serde(default, skip_serializing_if = "Option::is_none")]

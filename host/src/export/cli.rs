@@ -99,6 +99,9 @@ pub struct ExportArgs {
     /// format 4).
     #[arg(long)]
     pub no_bounds: bool,
+    /// Export without the out-of-distribution guard (`export::guard`).
+    #[arg(long)]
+    pub no_guard: bool,
     /// Output `.ctm` file; the model card goes beside it as `NAME.card.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -143,6 +146,8 @@ pub struct ExportOptions {
     pub noise_floor: bool,
     /// Posterior bounds in the `.ctm` (`export::bounds`).
     pub bounds: bool,
+    /// The out-of-distribution guard in the `.ctm` (`export::guard`).
+    pub guard: bool,
     /// Output `.ctm`.
     pub out: PathBuf,
     /// Progress bars.
@@ -179,6 +184,7 @@ impl ExportArgs {
             context_balance: self.context_balance,
             noise_floor: !self.no_noise_floor,
             bounds: !self.no_bounds,
+            guard: !self.no_guard,
             out: self.out.clone(),
             progress: !self.quiet,
         })
@@ -521,6 +527,27 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let fm_q = factor.as_ref().map_or(&fm, |f| &f.model);
     let ctm = build::quantize(fm_q, &cal.calibration, &opts.quantize)
         .map_err(|e| anyhow::anyhow!("quantising {}: {e}", dir.display()))?;
+    // The guard is fitted on the quantised model's contexts, then written with it
+    // (the weights quantise to the same bytes again).
+    let (ctm, guard) = if opts.guard {
+        let (g, info) = super::guard::fit(&post, &ctm, &cal.calibration, &dataset, &split)
+            .with_context(|| format!("fitting the guard of {}", dir.display()))?;
+        eprintln!(
+            "export: guard on the {}-value context, threshold d² {:.1} at {:.0} % false alarms on {} validation windows (median {:.1})",
+            info.context,
+            info.threshold,
+            100.0 * info.false_alarm,
+            info.threshold_cases,
+            info.median_distance
+        );
+        let mut with = fm_q.clone();
+        with.guard = Some(g);
+        let bytes = build::quantize(&with, &cal.calibration, &opts.quantize)
+            .map_err(|e| anyhow::anyhow!("quantising {} with its guard: {e}", dir.display()))?;
+        (bytes, Some(info))
+    } else {
+        (ctm, None)
+    };
     let loaded = cardiotwin_firmware::load(&ctm).map_err(|e| {
         anyhow::anyhow!("the exported model of {} does not load: {e}", dir.display())
     })?;
@@ -701,6 +728,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             (obs.n * opts.samples * opts.fidelity_seeds) as f64 / made.max(1) as f64
         }),
         bounds,
+        guard,
         fidelity: fid,
         export_seconds: started.elapsed().as_secs_f64(),
         command: String::new(),

@@ -82,6 +82,7 @@ pub fn float_model_from(
             .collect(),
         // Set by the exporter (`export::bounds`), which knows the dataset.
         bounds: Vec::new(),
+        guard: None,
     })
 }
 

@@ -19,7 +19,8 @@
 //!
 //! [`bounds`] gives the bounds the posterior draws stay inside (the prior's support
 //! for HR and LV Ees, the widened training range for the others), carried in the
-//! `.ctm` (format 4) unless `--no-bounds`.
+//! `.ctm` (format 4) unless `--no-bounds`; [`guard`] fits the out-of-distribution
+//! guard on the quantised model's contexts (unless `--no-guard`).
 //! 6. [`cli`]: the command.
 //!
 //! With `--context-rank R`, [`lowrank`] first replaces a full-width context map by a
@@ -32,6 +33,7 @@ pub mod card;
 pub mod cli;
 pub mod convert;
 pub mod fidelity;
+pub mod guard;
 pub mod lowrank;
 
 pub use card::ModelCard;

@@ -489,6 +489,7 @@ fn export_stage(
             context_balance: 0.0,
             noise_floor: true,
             bounds: true,
+            guard: true,
             out: ctm.clone(),
             progress: !quiet,
         };

@@ -194,6 +194,15 @@ fn export_writes_a_deterministic_ctm_and_card_and_infer_runs_on_files() {
     assert!(acc > 0.0 && acc <= 1.0, "acceptance {acc}");
     let model = cardiotwin_firmware::load(&bytes).expect("load");
     assert_eq!(model.bounds().len(), 13);
+    // The guard: fitted on the 64 calibration cases, its threshold at 1 % on the
+    // validation records, the same threshold in the file as on the card.
+    let guard = &card["guard"];
+    assert_eq!(guard["fit_cases"], 64);
+    assert_eq!(guard["false_alarm"].as_f64(), Some(0.01));
+    let threshold = guard["threshold"].as_f64().expect("threshold");
+    assert!(threshold > 0.0);
+    // (the card's JSON writes the f32 at its shortest: compare as f32)
+    assert_eq!(model.guard().map(|g| g.threshold), Some(threshold as f32));
 
     // Calibration cases come from the training split only.
     let split = Split::read(&run.join("split.json")).expect("split");
@@ -305,6 +314,15 @@ fn export_writes_a_deterministic_ctm_and_card_and_infer_runs_on_files() {
         assert!(lo <= med && med <= hi, "{b}");
     }
     let offset = rep["offset"].as_u64().expect("offset");
+    // The guard's reading and the bounds' acceptance are in the report.
+    let g = &rep["guard"];
+    assert!(g["distance"].as_f64().is_some_and(|d| d >= 0.0), "{g}");
+    assert_eq!(
+        g["outside"].as_bool(),
+        Some(g["distance"].as_f64() > g["threshold"].as_f64())
+    );
+    let acc = rep["acceptance"].as_f64().expect("acceptance");
+    assert!(acc > 0.0 && acc <= 1.0);
 
     // The same through the library on the training preprocessing's windows.
     let post = Posterior::load(&run.join("ppg+apw+bcg").join("seed0")).expect("posterior");

@@ -499,3 +499,73 @@ fn export_errors_name_the_problem() {
     assert!(!dir.join("x.ctm").exists(), "no file on failure");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A model trained for real sensors (the device contract and the measurement model)
+/// exports as format 4 with its conditioning, context scalar, bounds and a guard
+/// whose threshold was set on sensor windows, and `infer` runs it on raw files.
+#[test]
+fn a_sensor_trained_model_exports_and_infers() {
+    let (ds, _) = fixture();
+    let dir = tmp("sensor");
+    let cfg = dir.join("sensor.toml");
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::write(
+        &cfg,
+        format!(
+            "{TINY}[data.contract]\napw_level = \"context\"\namplitude = \"normalised\"\n[measurement]\nmodel = \"sensor\"\n"
+        ),
+    )
+    .expect("config");
+    let run = dir.join("run");
+    ok(&[
+        "train",
+        "--dataset",
+        &s(ds),
+        "--combos",
+        "ppg+apw+bcg",
+        "--config",
+        &s(&cfg),
+        "--max-epochs",
+        "2",
+        "--quiet",
+        "--out",
+        &s(&run),
+    ]);
+    let ctm = dir.join("sensor.ctm");
+    let card = export(&run, &ctm, &[]);
+    let bytes = std::fs::read(&ctm).expect("ctm");
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 4);
+    let model = cardiotwin_firmware::load(&bytes).expect("load");
+    assert_eq!(model.scalars(), 1, "the APW level");
+    let apw = model
+        .signals()
+        .iter()
+        .position(|k| *k == SignalKind::Apw)
+        .expect("apw input");
+    assert_eq!(
+        model.conditioning(apw).condition,
+        cardiotwin_shared::Condition::Centre
+    );
+    assert_eq!(card["guard"]["sensor"], true);
+    assert!(card["guard"]["threshold"].as_f64().is_some_and(|t| t > 0.0));
+    // infer on a test record's raw channels.
+    let split = Split::read(&run.join("split.json")).expect("split");
+    let idx = split.test[0];
+    let mut args = vec!["infer".to_string(), "--model".into(), s(&ctm)];
+    for kind in [SignalKind::Ppg, SignalKind::Apw, SignalKind::Bcg] {
+        let f = dir.join(format!("{}.csv", kind.name()));
+        let text: String = raw_signal(ds, idx, kind)
+            .iter()
+            .map(|v| format!("{v}\n"))
+            .collect();
+        std::fs::write(&f, text).expect("csv");
+        args.push(format!("--{}", kind.name()));
+        args.push(format!("{}@250", s(&f)));
+    }
+    args.push("--json".into());
+    let refs: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
+    let rep: serde_json::Value = serde_json::from_str(&ok(&refs)).expect("infer JSON");
+    assert_eq!(rep["biomarkers"].as_array().map(|b| b.len()), Some(13));
+    assert!(rep["guard"]["distance"].as_f64().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}

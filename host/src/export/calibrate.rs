@@ -19,7 +19,7 @@
 //! so the activation ranges cover the noise, gains and wander it was trained on.
 
 use crate::npe::Posterior;
-use crate::npe::data::{Records, Split, load_records};
+use crate::npe::data::{Records, Split, load_records_with};
 use crate::npe::measurement::draw_all;
 use crate::npe::rng::Rng;
 use anyhow::{Result, bail};
@@ -86,7 +86,9 @@ pub fn calibration_set(
     chosen.truncate(n);
     chosen.sort_unstable();
     let kinds = model_kinds(post)?;
-    let records = load_records(dataset, &chosen, &kinds)?;
+    // A measurement-model run's sensors rotate the BCG axis: the other axes too.
+    let sensor = !post.meta().config.measurement.is_off();
+    let records = load_records_with(dataset, &chosen, &kinds, sensor)?;
     let rows: Vec<usize> = (0..records.len()).collect();
     let mut set = calibration_from_records(post, &records, &rows, seed)?;
     set.info.requested = n;

@@ -14,7 +14,7 @@
 
 use super::calibrate::calibration_from_records;
 use crate::npe::Posterior;
-use crate::npe::data::{Split, load_records};
+use crate::npe::data::{Split, load_records_with};
 use anyhow::{Result, bail};
 use cardiotwin_firmware::build::{self, Calibration, GuardSpec};
 use serde::{Deserialize, Serialize};
@@ -84,7 +84,8 @@ pub fn fit(
         bail!("the run's split has no validation records to set the guard's threshold on");
     }
     let kinds = super::calibrate::model_kinds(post)?;
-    let records = load_records(dataset, &split.val, &kinds)?;
+    let sensor = !post.meta().config.measurement.is_off();
+    let records = load_records_with(dataset, &split.val, &kinds, sensor)?;
     let rows: Vec<usize> = (0..records.len()).collect();
     let val = calibration_from_records(post, &records, &rows, VAL_SEED)?;
     let held = contexts(ctm, &val.calibration)?;

@@ -1,5 +1,8 @@
-//! The built-in demo record: 10.24 s of synthetic APW, PPG and BCG at 250 Hz (the
-//! dataset rate), with the scaling and quantisation constants the demo applies.
+//! The built-in demo record: 10.24 s of APW, PPG and head–foot BCG at 250 Hz (the
+//! dataset rate) from the `quick` simulation at the centre of the prior (HR 95 bpm,
+//! MAP 119 mmHg, CO 6.66 L/min, LV Ees 2.75 mmHg/mL; `host/tests/demo_record.rs`
+//! checks it), with the scaling and quantisation constants the preprocessing demo
+//! applies.
 
 use cardiotwin_shared::{Affine, PreprocessError, Quantizer, SignalConfig, SignalKind};
 
@@ -40,7 +43,7 @@ pub fn config(kind: SignalKind) -> Result<(SignalConfig, Quantizer), PreprocessE
         },
         SignalKind::Ppg => Affine {
             shift: 0.0,
-            scale: 100.0,
+            scale: 2.0,
         },
         SignalKind::Bcg => Affine {
             shift: 0.0,

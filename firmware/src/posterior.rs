@@ -674,10 +674,11 @@ impl<'a> Model<'a> {
     }
 
     /// `n` draws into `samples`/`log_q` (physical units); returns how many draws were
-    /// made. With bounds ([`Model::bounds`]) a draw outside them is rejected and the
-    /// rejected rows are drawn again, the generator running on, until `n` are inside
-    /// (at most [`MAX_DRAWS_PER_SAMPLE`]` × n` draws, else
-    /// [`InferError::OutsideBounds`]); `log_q` then gains `ln(drawn / n)`, the
+    /// made. With bounds ([`Model::bounds`]) a draw outside them is rejected and drawn
+    /// again in its own row, the generator running on (round after round over the
+    /// rows still rejected, in row order), so every accepted draw keeps its row and
+    /// its base noise; at most [`MAX_DRAWS_PER_SAMPLE`]` × n` draws, else
+    /// [`InferError::OutsideBounds`]. `log_q` then gains `ln(drawn / n)`, the
     /// truncated posterior's normalisation at the measured acceptance rate.
     fn draw(
         &self,
@@ -690,12 +691,6 @@ impl<'a> Model<'a> {
     ) -> Result<usize, InferError> {
         let d = self.dim();
         check_buffers(n, d, samples.len(), log_q.len())?;
-        let bio = &self.payload().biomarkers;
-        // −Σ ln std: the de-standardisation's constant Jacobian.
-        let mut log_std = 0.0f32;
-        for b in bio {
-            log_std += fastmath::ln(b.std);
-        }
         let mut rng = Rng::new(seed);
         let plans = flow::plans(self);
         let short = InferError::Internal {
@@ -703,38 +698,58 @@ impl<'a> Model<'a> {
         };
         let samples = samples.get_mut(..n * d).ok_or(short)?;
         let log_q = log_q.get_mut(..n).ok_or(short)?;
+        flow::sample_batch(self, &plans, sampler, &mut rng, fs, samples, log_q)?;
+        self.destandardise(samples, log_q);
         let bounds = self.bounds();
-        let (mut kept, mut drawn) = (0usize, 0usize);
-        while kept < n {
-            if drawn >= MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
-                return Err(InferError::OutsideBounds {
-                    accepted: kept,
-                    drawn,
-                });
-            }
-            let rows = samples.get_mut(kept * d..).ok_or(short)?;
-            let lqs = log_q.get_mut(kept..).ok_or(short)?;
-            flow::sample_batch(self, &plans, sampler, &mut rng, fs, rows, lqs)?;
-            for (row, lq) in rows.chunks_exact_mut(d).zip(lqs.iter_mut()) {
-                let lz = *lq;
-                let mut jac = -log_std;
-                for (v, b) in row.iter_mut().zip(bio) {
-                    let phi = *v * b.std + b.mean;
-                    if b.log {
-                        jac -= phi;
-                        *v = fastmath::exp(phi);
-                    } else {
-                        *v = phi;
+        if bounds.is_empty() {
+            return Ok(n);
+        }
+        // A rejected row is marked by a NaN log density until a draw inside lands.
+        let mut missing = mark_outside(samples, log_q, d, bounds);
+        let mut drawn = n;
+        let mut row = [0.0f32; crate::kernels::dsp::LANES * MAX_DIM];
+        let mut lq = [0.0f32; crate::kernels::dsp::LANES];
+        while missing > 0 {
+            let mut k = 0;
+            while k < n {
+                // The next (up to LANES) rejected rows, drawn as one batch.
+                let mut at = [0usize; crate::kernels::dsp::LANES];
+                let mut m = 0;
+                while k < n && m < crate::kernels::dsp::LANES {
+                    if log_q.get(k).is_some_and(|v| v.is_nan()) {
+                        at[m] = k;
+                        m += 1;
+                    }
+                    k += 1;
+                }
+                if m == 0 {
+                    break;
+                }
+                if drawn >= MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
+                    return Err(InferError::OutsideBounds {
+                        accepted: n - missing,
+                        drawn,
+                    });
+                }
+                let (rows, lqs) = (
+                    row.get_mut(..m * d).ok_or(short)?,
+                    lq.get_mut(..m).ok_or(short)?,
+                );
+                flow::sample_batch(self, &plans, sampler, &mut rng, fs, rows, lqs)?;
+                self.destandardise(rows, lqs);
+                drawn += m;
+                for (r, &dst) in at.iter().take(m).enumerate() {
+                    let new = rows.get(r * d..(r + 1) * d).ok_or(short)?;
+                    if inside(new, bounds) {
+                        samples
+                            .get_mut(dst * d..(dst + 1) * d)
+                            .ok_or(short)?
+                            .copy_from_slice(new);
+                        *log_q.get_mut(dst).ok_or(short)? = lqs.get(r).copied().ok_or(short)?;
+                        missing -= 1;
                     }
                 }
-                *lq = lz + jac;
             }
-            drawn += n - kept;
-            kept = if bounds.is_empty() {
-                n
-            } else {
-                keep_inside(samples, log_q, kept, d, bounds)
-            };
         }
         if drawn > n {
             let c = fastmath::ln(drawn as f32 / n as f32);
@@ -743,6 +758,32 @@ impl<'a> Model<'a> {
             }
         }
         Ok(drawn)
+    }
+
+    /// Standardised draws and their base log densities → physical units and
+    /// physical-space log densities, in place.
+    fn destandardise(&self, samples: &mut [f32], log_q: &mut [f32]) {
+        let d = self.dim();
+        let bio = &self.payload().biomarkers;
+        // −Σ ln std: the de-standardisation's constant Jacobian.
+        let mut log_std = 0.0f32;
+        for b in bio {
+            log_std += fastmath::ln(b.std);
+        }
+        for (row, lq) in samples.chunks_exact_mut(d.max(1)).zip(log_q.iter_mut()) {
+            let lz = *lq;
+            let mut jac = -log_std;
+            for (v, b) in row.iter_mut().zip(bio) {
+                let phi = *v * b.std + b.mean;
+                if b.log {
+                    jac -= phi;
+                    *v = fastmath::exp(phi);
+                } else {
+                    *v = phi;
+                }
+            }
+            *lq = lz + jac;
+        }
     }
 
     /// The whole posterior for one observation: [`Model::embed`] then
@@ -783,36 +824,28 @@ impl<'a> Model<'a> {
     }
 }
 
-/// Rows `from..` of `samples` (and their `log_q`) that lie inside `bounds`, moved
-/// down in order to start at `from`; returns the rows now kept in all.
-fn keep_inside(
-    samples: &mut [f32],
+/// Whether a draw lies inside every bound.
+fn inside(row: &[f32], bounds: &[crate::format::Bound]) -> bool {
+    row.iter()
+        .zip(bounds)
+        .all(|(v, b)| *v >= b.lo && *v <= b.hi)
+}
+
+/// Marks every row of `samples` outside `bounds` by a NaN `log_q`; returns how many.
+fn mark_outside(
+    samples: &[f32],
     log_q: &mut [f32],
-    from: usize,
     d: usize,
     bounds: &[crate::format::Bound],
 ) -> usize {
-    let n = log_q.len();
-    let mut w = from;
-    for r in from..n {
-        let inside = samples.get(r * d..(r + 1) * d).is_some_and(|row| {
-            row.iter()
-                .zip(bounds)
-                .all(|(v, b)| *v >= b.lo && *v <= b.hi)
-        });
-        if inside {
-            if w != r {
-                samples.copy_within(r * d..(r + 1) * d, w * d);
-                if let Some(v) = log_q.get(r).copied()
-                    && let Some(dst) = log_q.get_mut(w)
-                {
-                    *dst = v;
-                }
-            }
-            w += 1;
+    let mut missing = 0;
+    for (row, lq) in samples.chunks_exact(d.max(1)).zip(log_q.iter_mut()) {
+        if !inside(row, bounds) {
+            *lq = f32::NAN;
+            missing += 1;
         }
     }
-    w
+    missing
 }
 
 /// Window `i` has the model's length and only finite values.
@@ -878,6 +911,27 @@ pub type Summaries = heapless::Vec<Summary, MAX_DIM>;
 /// Columns up to this many samples are sorted on the stack; longer ones use an exact
 /// selection that needs no buffer.
 const SORT_BUF: usize = 512;
+
+/// Sorts `v` ascending: Shell's sort with Ciura's gaps, a few hundred bytes of flash
+/// where `sort_unstable` costs ~4 KB, and about as fast on the ≤ 512 keys it sorts.
+fn shell_sort(v: &mut [u32]) {
+    const GAPS: [usize; 8] = [701, 301, 132, 57, 23, 10, 4, 1];
+    let n = v.len();
+    for &gap in GAPS.iter().filter(|&&g| g < n.max(2)) {
+        for i in gap..n {
+            let mut j = i;
+            while j >= gap {
+                match (v.get(j - gap), v.get(j)) {
+                    (Some(&a), Some(&b)) if a > b => {
+                        v.swap(j - gap, j);
+                        j -= gap;
+                    }
+                    _ => break,
+                }
+            }
+        }
+    }
+}
 
 /// Maps an f32 to a u32 whose unsigned order is the float total order.
 fn key(v: f32) -> u32 {
@@ -975,7 +1029,7 @@ pub fn summarize(
             for (i, c) in col.iter_mut().enumerate() {
                 *c = key(samples.get(i * dim + j).copied().unwrap_or(0.0));
             }
-            col.sort_unstable();
+            shell_sort(col);
             let col: &[u32] = col;
             let at = |i: usize| col.get(i).map_or(0.0, |&k| unkey(k));
             (
@@ -1025,6 +1079,25 @@ mod tests {
             assert_eq!(big[j].mode, s[j]);
         }
         assert!(summarize(&s, &lq, 0, 2).is_err());
+    }
+
+    #[test]
+    fn shell_sort_sorts() {
+        let mut x = 0x9E37_79B9u32;
+        for n in [0usize, 1, 2, 3, 7, 64, 255, 256, 512] {
+            let mut v: std::vec::Vec<u32> = (0..n)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 17;
+                    x ^= x << 5;
+                    x % 97
+                })
+                .collect();
+            let mut want = v.clone();
+            want.sort_unstable();
+            shell_sort(&mut v);
+            assert_eq!(v, want, "n = {n}");
+        }
     }
 
     /// The on-stack path sorts keys: the same bits as sorting the floats by

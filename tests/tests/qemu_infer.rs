@@ -92,10 +92,12 @@ const FLASH_BUDGET: u64 = 256 * 1024;
 const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, all three budgets met and held at the budget. Measured on
-/// models/device.ctm (format v3, int16 CNN activations): nRF52840 image 253,716 B, RAM
-/// 49,168 B static + 6,496 B stack = 55,664 B, 19,018,320 instructions (preprocess
-/// 3.11 M, CNN 6.59 M, flow 8.95 M, summaries 0.38 M; the model trained on simulator
-/// version 3).
+/// models/device.ctm (format v4: conditioning, bounds, guard; trained through the
+/// measurement model) and the demo record at the prior's centre: nRF52840 image
+/// 261,296 B, RAM 49,168 B static + 6,808 B stack = 55,976 B, 19,407,080 instructions
+/// (preprocess 3.16 M, CNN and guard 6.64 M, flow 9.01 M for 256 draws, all inside the
+/// bounds, summaries 0.59 M). Before format 4 (v3 model, synthetic demo record):
+/// 253,716 B, 55,664 B, 19,018,320.
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
 const INSTRUCTIONS_HELD: u64 = INSTRUCTION_BUDGET;

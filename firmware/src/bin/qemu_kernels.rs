@@ -19,7 +19,7 @@ use cardiotwin_firmware::kernels::dsp::{
 use cardiotwin_firmware::kernels::requant::requant_fast;
 use cardiotwin_firmware::le::Le;
 use cardiotwin_firmware::rng::Rng;
-use cardiotwin_firmware::{Scratch, load};
+use cardiotwin_firmware::{Scratch, demo, load};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
 
@@ -234,12 +234,27 @@ fn main() -> ! {
         let (scratch, a, b) =
             unsafe { (st(&raw mut SCRATCH), st(&raw mut SAMP), st(&raw mut SAMP2)) };
         let d = model.dim().min(16);
-        let w = [0.25f32; 1024];
-        let ws: [&[f32]; 3] = [&w, &w, &w];
         let n = 4usize;
         let mut lq = [0.0f32; 4];
         let mut lq2 = [0.0f32; 4];
-        if model.embed(&ws[..model.signals().len()], scratch).is_ok() {
+        // The demo record, streamed and embedded as the inference demo does (an
+        // observation inside the model's bounds, so both samplers draw).
+        let mut embedded = true;
+        for (i, &kind) in model.signals().iter().enumerate() {
+            let stream = scratch.stream();
+            let ready = stream
+                .configure_conditioned(
+                    demo::RATE_HZ,
+                    &model.signal_config(i),
+                    &model.conditioning(i),
+                    0,
+                )
+                .is_ok()
+                && (0..demo::SAMPLES)
+                    .any(|k| matches!(stream.push(demo::sample(kind, k)), Ok(Some(_))));
+            embedded &= ready && model.embed_stream(i, scratch).is_ok();
+        }
+        if embedded && model.finish_embed(scratch).is_ok() {
             let (r1, i1) = counter.measure(|| {
                 model.sample_with(n, 7, Sampler::OnePass, scratch, &mut a[..n * d], &mut lq)
             });

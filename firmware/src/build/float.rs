@@ -506,28 +506,42 @@ pub fn float_posterior_scalars(
     let mut rng = Rng::new(seed);
     let mut samples = Vec::with_capacity(n * d);
     let mut log_q = Vec::with_capacity(n);
-    // Rejection outside the bounds in the device's rounds (each round draws the rows
-    // still missing), so both consume the same base draws.
-    let (mut kept, mut drawn) = (0usize, 0usize);
-    while kept < n {
-        if drawn >= crate::limits::MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
-            return Err(BuildError::Infer(crate::InferError::OutsideBounds {
-                accepted: kept,
-                drawn,
-            }));
-        }
-        let round = n - kept;
-        for _ in 0..round {
+    // Rejection outside the bounds as the device does it: every row drawn once, then
+    // round after round each row still outside drawn again in row order, so both
+    // consume the same base draws and an accepted draw keeps its row.
+    let inside = |x: &[f32]| {
+        model.bounds.is_empty()
+            || x.iter()
+                .zip(&model.bounds)
+                .all(|(v, b)| *v >= b[0] && *v <= b[1])
+    };
+    let mut ok = Vec::with_capacity(n);
+    for _ in 0..n {
+        let (x, lq) = draw_one(model, &prep, &cts, &mut rng, log_std);
+        ok.push(inside(&x));
+        samples.extend_from_slice(&x);
+        log_q.push(lq);
+    }
+    let mut drawn = n;
+    let mut missing = ok.iter().filter(|v| !**v).count();
+    while missing > 0 {
+        for k in 0..n {
+            if ok[k] {
+                continue;
+            }
+            if drawn >= crate::limits::MAX_DRAWS_PER_SAMPLE.saturating_mul(n) {
+                return Err(BuildError::Infer(crate::InferError::OutsideBounds {
+                    accepted: n - missing,
+                    drawn,
+                }));
+            }
             let (x, lq) = draw_one(model, &prep, &cts, &mut rng, log_std);
             drawn += 1;
-            let inside = model.bounds.is_empty()
-                || x.iter()
-                    .zip(&model.bounds)
-                    .all(|(v, b)| *v >= b[0] && *v <= b[1]);
-            if inside {
-                samples.extend_from_slice(&x);
-                log_q.push(lq);
-                kept += 1;
+            if inside(&x) {
+                samples[k * d..(k + 1) * d].copy_from_slice(&x);
+                log_q[k] = lq;
+                ok[k] = true;
+                missing -= 1;
             }
         }
     }

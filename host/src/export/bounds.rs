@@ -9,7 +9,9 @@
 //!   biomarker's standardisation space (ln for a log-standardised one, so a positive
 //!   quantity keeps a positive bound): outside it lies nothing the model has seen,
 //!   and a draw there (an EF of 120 %, a negative pressure) is the estimator
-//!   extrapolating, not the data speaking.
+//!   extrapolating, not the data speaking. The widening never crosses 0 for a
+//!   quantity that is never negative over the training split, nor 100 for a
+//!   percentage (an ejection fraction).
 
 use crate::npe::ModelMeta;
 use crate::npe::data::{Split, load_records};
@@ -81,10 +83,17 @@ pub fn posterior_bounds(
         // A constant biomarker gets a margin of its magnitude instead of its range.
         let width = if hi > lo { hi - lo } else { lo.abs().max(1.0) };
         let inv = |v: f64| if scaler.log[j] { v.exp() } else { v };
+        let (mut blo, mut bhi) = (inv(lo - MARGIN * width), inv(hi + MARGIN * width));
+        if inv(lo) >= 0.0 {
+            blo = blo.max(0.0);
+        }
+        if scaler.units[j] == "%" && inv(hi) <= 100.0 {
+            bhi = bhi.min(100.0);
+        }
         out.push(BoundEntry {
             name: name.clone(),
-            lo: inv(lo - MARGIN * width) as f32,
-            hi: inv(hi + MARGIN * width) as f32,
+            lo: blo as f32,
+            hi: bhi as f32,
             source: format!("training range ± {:.0} %", MARGIN * 100.0),
         });
     }

@@ -75,6 +75,20 @@ pub fn calibration_set(
     n: usize,
     seed: u64,
 ) -> Result<CalibrationSet> {
+    let sensor = !post.meta().config.measurement.is_off();
+    calibration_set_as(post, dataset, split, n, seed, sensor)
+}
+
+/// [`calibration_set`] with the windows through the measurement model (`sensor`,
+/// when the model has one) or as simulated.
+pub fn calibration_set_as(
+    post: &Posterior,
+    dataset: &Path,
+    split: &Split,
+    n: usize,
+    seed: u64,
+    sensor: bool,
+) -> Result<CalibrationSet> {
     if n == 0 {
         bail!("--calibration-n must be at least 1");
     }
@@ -87,10 +101,9 @@ pub fn calibration_set(
     chosen.sort_unstable();
     let kinds = model_kinds(post)?;
     // A measurement-model run's sensors rotate the BCG axis: the other axes too.
-    let sensor = !post.meta().config.measurement.is_off();
     let records = load_records_with(dataset, &chosen, &kinds, sensor)?;
     let rows: Vec<usize> = (0..records.len()).collect();
-    let mut set = calibration_from_records(post, &records, &rows, seed)?;
+    let mut set = calibration_from_records_as(post, &records, &rows, seed, sensor)?;
     set.info.requested = n;
     Ok(set)
 }
@@ -112,6 +125,19 @@ pub fn calibration_from_records(
     rows: &[usize],
     seed: u64,
 ) -> Result<CalibrationSet> {
+    let sensor = !post.meta().config.measurement.is_off();
+    calibration_from_records_as(post, records, rows, seed, sensor)
+}
+
+/// [`calibration_from_records`] through the model's measurement model (`sensor`) or
+/// as simulated.
+pub fn calibration_from_records_as(
+    post: &Posterior,
+    records: &Records,
+    rows: &[usize],
+    seed: u64,
+    sensor: bool,
+) -> Result<CalibrationSet> {
     if rows.is_empty() {
         bail!("no usable training records to calibrate on");
     }
@@ -131,7 +157,7 @@ pub fn calibration_from_records(
         .collect::<Result<Vec<_>>>()?;
     let contract = meta.config.data.contract;
     let kinds = model_kinds(post)?;
-    let sensor_seed = (!meta.config.measurement.is_off())
+    let sensor_seed = (sensor && !meta.config.measurement.is_off())
         .then(|| Rng::derived(&[seed, SENSOR_STREAM]).next_u64());
     let mut windows = Vec::with_capacity(rows.len());
     let mut scalars = Vec::with_capacity(rows.len());

@@ -530,8 +530,15 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     // The guard is fitted on the quantised model's contexts, then written with it
     // (the weights quantise to the same bytes again).
     let (ctm, guard) = if opts.guard {
-        let (g, info) = super::guard::fit(&post, &ctm, &cal.calibration, &dataset, &split)
-            .with_context(|| format!("fitting the guard of {}", dir.display()))?;
+        let (g, info) = super::guard::fit(
+            &post,
+            &ctm,
+            &cal.calibration,
+            &dataset,
+            &split,
+            opts.calibration_seed,
+        )
+        .with_context(|| format!("fitting the guard of {}", dir.display()))?;
         eprintln!(
             "export: guard on the {}-value context, threshold d² {:.1} at {:.0} % false alarms on {} validation windows (median {:.1})",
             info.context,

@@ -3,16 +3,18 @@
 //! the training windows, as a Mahalanobis distance.
 //!
 //! - **Fitted** on the quantised model's int16 contexts of the calibration cases (the
-//!   run's training split, through the measurement model when the model was trained
-//!   with it), so the device measures exactly what was fitted.
+//!   run's training split), so the device measures exactly what was fitted; for a
+//!   measurement-model run the cases both through the measurement model and as
+//!   simulated (a noise-free window is the limit of a good sensor, not an outlier:
+//!   fitted on sensor windows alone, the guard fired on the clean baseline record).
 //! - **Threshold** at the `1 − FALSE_ALARM` quantile of the distances of the
-//!   run's **validation** records, one window per record at a seeded offset and, for
-//!   a measurement-model run, through a seeded sensor: genuine windows at the SNRs
-//!   the model was trained for fire on [`FALSE_ALARM`] of them.
+//!   run's **validation** records, one window per record at a seeded offset, as
+//!   simulated and (for a measurement-model run) through a seeded sensor: genuine
+//!   windows fire on [`FALSE_ALARM`] of them.
 //! - The test split is never used here; `cardiotwin quality --model` reports the
 //!   false-alarm and detection rates there.
 
-use super::calibrate::calibration_from_records;
+use super::calibrate::{calibration_from_records_as, calibration_set_as};
 use crate::npe::Posterior;
 use crate::npe::data::{Split, load_records_with};
 use anyhow::{Result, bail};
@@ -36,7 +38,8 @@ pub struct GuardInfo {
     pub fit_cases: usize,
     /// Validation windows its threshold was set on.
     pub threshold_cases: usize,
-    /// Whether those windows came through the measurement model.
+    /// Whether half of those windows (and of the fitting cases) came through the
+    /// measurement model, the other half as simulated.
     pub sensor: bool,
     /// Squared-distance threshold.
     pub threshold: f32,
@@ -77,18 +80,26 @@ pub fn fit(
     cal: &Calibration,
     dataset: &Path,
     split: &Split,
+    cal_seed: u64,
 ) -> Result<(GuardSpec, GuardInfo)> {
-    let train = contexts(ctm, cal)?;
+    let sensor = !post.meta().config.measurement.is_off();
+    let mut train = contexts(ctm, cal)?;
+    if sensor {
+        let clean = calibration_set_as(post, dataset, split, cal.windows.len(), cal_seed, false)?;
+        train.extend(contexts(ctm, &clean.calibration)?);
+    }
     let g = build::fit_guard(&train, RIDGE).map_err(|e| anyhow::anyhow!("{e}"))?;
     if split.val.is_empty() {
         bail!("the run's split has no validation records to set the guard's threshold on");
     }
     let kinds = super::calibrate::model_kinds(post)?;
-    let sensor = !post.meta().config.measurement.is_off();
     let records = load_records_with(dataset, &split.val, &kinds, sensor)?;
     let rows: Vec<usize> = (0..records.len()).collect();
-    let val = calibration_from_records(post, &records, &rows, VAL_SEED)?;
-    let held = contexts(ctm, &val.calibration)?;
+    let mut held = Vec::new();
+    for s in [false, true].into_iter().filter(|s| !*s || sensor) {
+        let val = calibration_from_records_as(post, &records, &rows, VAL_SEED, s)?;
+        held.extend(contexts(ctm, &val.calibration)?);
+    }
     let mut d: Vec<f32> = held.iter().map(|x| build::guard_distance(&g, x)).collect();
     let g = build::with_threshold(g, &d, FALSE_ALARM).map_err(|e| anyhow::anyhow!("{e}"))?;
     d.sort_by(f32::total_cmp);
@@ -96,7 +107,7 @@ pub fn fit(
         context: g.mean.len(),
         fit_cases: train.len(),
         threshold_cases: held.len(),
-        sensor: !post.meta().config.measurement.is_off(),
+        sensor,
         threshold: g.threshold,
         false_alarm: g.false_alarm,
         median_distance: d.get(d.len() / 2).copied().unwrap_or(f32::NAN),

@@ -1,6 +1,8 @@
-//! Writes the golden vectors (`shared/golden/preprocess.ctgv`) and the demo record
-//! (`shared/golden/demo_250hz.f32`) from deterministic synthetic signals, with the
-//! expected digests computed by the host. Run after a deliberate change to the
+//! Writes the golden vectors (`shared/golden/preprocess.ctgv`) from deterministic
+//! synthetic signals, with the expected digests computed by the host. (The demo
+//! record `shared/golden/demo_250hz.f32` is the `quick` simulation at the prior's
+//! centre;
+//! `host/tests/demo_record.rs` checks it.) Run after a deliberate change to the
 //! preprocessing; the host and QEMU tests then check that nothing else changed it.
 //!
 //! `cargo run -p cardiotwin-tests --bin make-golden [-- --check]`: `--check` only
@@ -253,16 +255,6 @@ fn golden_bytes() -> Result<(Vec<u8>, usize)> {
     Ok((out, max_raw))
 }
 
-fn demo_bytes() -> Vec<u8> {
-    let mut out = Vec::new();
-    for (k, kind) in SignalKind::ALL.into_iter().enumerate() {
-        for v in signal(shape(kind), 250, 10.24, 68.0, 0xDE30 + k as u64) {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    out
-}
-
 fn main() -> Result<()> {
     let check = std::env::args().any(|a| a == "--check");
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/golden");
@@ -271,25 +263,18 @@ fn main() -> Result<()> {
     if max_raw > 20_000 {
         bail!("a case has {max_raw} raw samples; qemu-golden's buffer holds 20000");
     }
-    for (name, bytes) in [
-        ("preprocess.ctgv", golden),
-        ("demo_250hz.f32", demo_bytes()),
-    ] {
-        let path = dir.join(name);
-        if check {
-            let on_disk =
-                std::fs::read(&path).with_context(|| format!("read {}", path.display()))?;
-            if on_disk != bytes {
-                bail!("{} differs from what make-golden produces", path.display());
-            }
-            eprintln!("{} is up to date", path.display());
-        } else {
-            let tmp = path.with_extension("tmp");
-            std::fs::write(&tmp, &bytes).with_context(|| format!("write {}", tmp.display()))?;
-            std::fs::rename(&tmp, &path)
-                .with_context(|| format!("rename to {}", path.display()))?;
-            eprintln!("wrote {} ({} bytes)", path.display(), bytes.len());
+    let path = dir.join("preprocess.ctgv");
+    if check {
+        let on_disk = std::fs::read(&path).with_context(|| format!("read {}", path.display()))?;
+        if on_disk != golden {
+            bail!("{} differs from what make-golden produces", path.display());
         }
+        eprintln!("{} is up to date", path.display());
+    } else {
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, &golden).with_context(|| format!("write {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("rename to {}", path.display()))?;
+        eprintln!("wrote {} ({} bytes)", path.display(), golden.len());
     }
     Ok(())
 }

@@ -26,10 +26,14 @@
 //!
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
-//! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
+//! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
 //! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
 //!
-//! Cost on 2 idle cores (measured, `quick`, simulator version 3, 1048 s in all): the
+//! Since the `device` configuration trains through the measurement model (format 4),
+//! `quick` took 1,446 s on 2 cores shared with other work: dataset 400 s, training
+//! 977 s (1909 s of single-thread epochs; ppg+apw+bcg 8.6 s per epoch), evaluation
+//! 19 s, export 50 s (with the guard's fit). Before it, on 2 idle cores
+//! (simulator version 3, 1048 s in all): the
 //! dataset 303 s (6.61 simulations/s, none failing); training 677 s for the 7
 //! device-size models (ppg+apw+bcg 100 epochs at 6.0 s each, the others 40), two at a
 //! time on one thread each (1317 s of single-thread epochs); evaluation 20 s; the export

@@ -8,22 +8,31 @@ use std::path::Path;
 /// Writes `dir/name` so that a crash at any moment leaves either the old file or the
 /// complete new one: `.tmp-name`, fsync, rename, fsync of the directory.
 pub fn atomic_write(dir: &Path, name: &str, bytes: &[u8]) -> Result<()> {
-    let tmp = dir.join(format!(".tmp-{name}"));
-    let path = dir.join(name);
+    atomic_write_via(&dir.join(format!(".tmp-{name}")), &dir.join(name), bytes)
+}
+
+/// [`atomic_write`] of `path` through the temporary file `tmp` (in the same
+/// directory): for writers that need a temporary name of their own, e.g. several
+/// processes writing the same file.
+pub fn atomic_write_via(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp)
+        let mut f = std::fs::File::create(tmp)
             .with_context(|| format!("cannot create {}", tmp.display()))?;
         f.write_all(bytes)
             .with_context(|| format!("cannot write {}", tmp.display()))?;
         f.sync_all()
             .with_context(|| format!("cannot sync {}", tmp.display()))?;
         drop(f);
-        std::fs::rename(&tmp, &path)
+        std::fs::rename(tmp, path)
             .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
     })();
     if written.is_err() {
         // A failed write leaves nothing behind: the old file, if any, stays as it was.
-        let _ = std::fs::remove_file(&tmp);
+        let _ = std::fs::remove_file(tmp);
     }
     written?;
     if let Ok(d) = std::fs::File::open(dir) {

@@ -123,9 +123,16 @@ fn baseline_writes_signals_biomarkers_and_plot_in_the_physiological_ranges() {
             "{name}: simulated {truth} outside the 90 % interval [{lo}, {hi}]"
         );
     }
-    // The simulated signals pass the signal-quality checks, also under --strict; white
-    // noise in the PPG slot does not, and --strict then exits non-zero.
-    assert_eq!(inferred["verdict"], "ok", "{}", inferred["quality"]);
+    // The simulated signals pass the signal-quality checks; white noise in the PPG
+    // slot does not, and --strict then exits non-zero. The baseline's Olufsen wall law
+    // (k1 2e7, k2 −22.5, k3 8.65e5) lies outside the prior the model was trained on,
+    // and the model's guard says so: the verdict is `suspect` for the guard alone.
+    for q in inferred["quality"].as_array().expect("quality") {
+        assert_eq!(q["flags"].as_array().map(|f| f.len()), Some(0), "{q}");
+    }
+    assert_eq!(inferred["hr_agreement"], true);
+    assert_eq!(inferred["guard"]["outside"], true, "{}", inferred["guard"]);
+    assert_eq!(inferred["verdict"], "suspect");
     let mut noise = String::from("x\n");
     let mut s = 0x2545_f491_u32;
     for _ in 0..2560 {
@@ -156,7 +163,7 @@ fn baseline_writes_signals_biomarkers_and_plot_in_the_physiological_ranges() {
         );
         assert_eq!(o.status.success(), !strict, "--strict {strict}");
         if strict {
-            assert!(String::from_utf8_lossy(&o.stderr).contains("signal-quality verdict"));
+            assert!(String::from_utf8_lossy(&o.stderr).contains("the verdict is 'suspect'"));
         }
     }
     let _ = std::fs::remove_dir_all(&out);

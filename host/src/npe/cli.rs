@@ -187,7 +187,6 @@ pub struct RunModels<'a> {
 /// reader sees one whole version. ([`crate::util::atomic_write`]'s fixed temporary name
 /// would let two writers truncate each other's file.)
 fn write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
     use std::sync::atomic::{AtomicU64, Ordering};
     static SERIAL: AtomicU64 = AtomicU64::new(0);
     let dir = match path.parent() {
@@ -215,25 +214,7 @@ fn write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
         std::process::id(),
         SERIAL.fetch_add(1, Ordering::Relaxed)
     ));
-    let written = (|| {
-        let mut f = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        f.sync_all()
-            .with_context(|| format!("cannot sync {}", tmp.display()))?;
-        drop(f);
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
-    })();
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
+    crate::util::atomic_write_via(&tmp, path, bytes)
 }
 
 /// The run's `metrics.json`: combination → `seed<k>` → training outcome of every model

@@ -391,12 +391,13 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
             let sl = window(&rec, slot, r, Some(&tenth))?;
             slow.push(assess(kind, &sl, &t));
         }
-        let stats: [Statistic; 5] = [
+        let stats: [Statistic; 6] = [
             ("periodicity", |q| q.periodicity),
             ("hr_bpm", |q| q.hr_bpm),
             ("kurtosis", |q| q.kurtosis),
             ("upstroke_fraction", |q| q.upstroke_fraction),
             ("max_harmonic_ratio", |q| q.max_harmonic_ratio),
+            ("rise_skewness", |q| q.rise_skewness),
         ];
         genuine_quantiles.insert(
             name.to_string(),

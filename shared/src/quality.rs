@@ -38,6 +38,11 @@ pub struct Thresholds {
     pub max_kurtosis: f32,
     /// Highest upstroke fraction of the beat, PPG and APW.
     pub max_upstroke_fraction: f32,
+    /// Lowest rise skewness ([`rise_skewness`]) of a PPG: a pulse rises faster than
+    /// it falls, an inverted or time-reversed one the other way round.
+    pub min_rise_skewness_ppg: f32,
+    /// The same for the APW.
+    pub min_rise_skewness_apw: f32,
     /// Highest ratio of a third or higher harmonic to the fundamental (when it also
     /// outweighs the second), PPG and APW.
     pub max_harmonic_ratio: f32,
@@ -56,6 +61,11 @@ impl Thresholds {
         max_kurtosis: 8.0,
         // The genuine 99 % quantiles: PPG 0.75, APW 0.72 (`cardiotwin quality`).
         max_upstroke_fraction: 0.76,
+        // Just below the genuine 1 % quantiles through the measurement model on the
+        // validation split: PPG −0.308, APW −0.622 (`cardiotwin quality --split val`;
+        // wander, motion and 1/f noise at the lowest SNRs flatten the statistic).
+        min_rise_skewness_ppg: -0.35,
+        min_rise_skewness_apw: -0.65,
         // The genuine 99 % quantiles: PPG 1.39, APW 1.35.
         max_harmonic_ratio: 1.5,
         hr_agreement_bpm: 5.0,
@@ -119,6 +129,8 @@ pub struct Quality {
     pub upstroke_fraction: f32,
     /// Largest harmonic-to-fundamental amplitude ratio (reported, not checked).
     pub max_harmonic_ratio: f32,
+    /// Skewness of the window's 32 ms differences ([`rise_skewness`]).
+    pub rise_skewness: f32,
     /// Failed checks.
     pub flags: Flags,
 }
@@ -126,6 +138,7 @@ pub struct Quality {
 /// Checks one preprocessed window of `kind` (any affine scaling; model rate).
 pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
     let kurtosis = excess_kurtosis(window);
+    let rise = rise_skewness(window, RISE_LAG);
     let f = match pulse_features(window) {
         Ok(f) => f,
         Err(
@@ -138,6 +151,7 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
                 kurtosis,
                 upstroke_fraction: f32::NAN,
                 max_harmonic_ratio: f32::NAN,
+                rise_skewness: rise,
                 flags: Flags(Flags::NO_FEATURES),
             };
         }
@@ -169,8 +183,15 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
     if kurtosis.is_nan() || kurtosis > t.max_kurtosis {
         flags |= Flags::SPIKY;
     }
+    let min_rise = match kind {
+        SignalKind::Apw => t.min_rise_skewness_apw,
+        SignalKind::Ppg | SignalKind::Bcg => t.min_rise_skewness_ppg,
+    };
     if kind != SignalKind::Bcg
-        && (upstroke_fraction.is_nan() || upstroke_fraction >= t.max_upstroke_fraction)
+        && (upstroke_fraction.is_nan()
+            || upstroke_fraction >= t.max_upstroke_fraction
+            || rise.is_nan()
+            || rise < min_rise)
     {
         flags |= Flags::REVERSED;
     }
@@ -192,7 +213,44 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
         kurtosis,
         upstroke_fraction,
         max_harmonic_ratio,
+        rise_skewness: rise,
         flags: Flags(flags),
+    }
+}
+
+/// Lag of [`rise_skewness`] at the model rate: 4 samples, 32 ms (shorter than a
+/// systolic upstroke, long enough that in-band noise does not dominate the
+/// differences).
+pub const RISE_LAG: usize = 4;
+
+/// Skewness of the differences `w[t + lag] − w[t]`: positive when the signal rises in
+/// short steep stretches and falls in long shallow ones (a PPG's or APW's systolic
+/// upstroke and diastolic decay), negative for the same pulse inverted or
+/// time-reversed; any affine scaling with a positive gain leaves it unchanged. NaN
+/// for a flat or too short window.
+pub fn rise_skewness(w: &[f32], lag: usize) -> f32 {
+    let n = w.len().saturating_sub(lag);
+    if n == 0 || lag == 0 {
+        return f32::NAN;
+    }
+    let d = |i: usize| match (w.get(i + lag), w.get(i)) {
+        (Some(a), Some(b)) => a - b,
+        _ => 0.0,
+    };
+    let mean = (0..n).map(d).sum::<f32>() / n as f32;
+    let (mut m2, mut m3) = (0.0f32, 0.0f32);
+    for i in 0..n {
+        let x = d(i) - mean;
+        let x2 = x * x;
+        m2 += x2;
+        m3 += x2 * x;
+    }
+    m2 /= n as f32;
+    m3 /= n as f32;
+    if m2 > 0.0 {
+        m3 / (m2 * libm::sqrtf(m2))
+    } else {
+        f32::NAN
     }
 }
 
@@ -306,6 +364,22 @@ mod tests {
     }
 
     #[test]
+    fn the_rise_skewness_is_positive_for_a_pulse_and_negative_inverted_or_reversed() {
+        let w = pulse(70.0, 0.15);
+        let r = rise_skewness(&w, RISE_LAG);
+        assert!(r > 0.5, "pulse {r}");
+        let inv: [f32; WINDOW_LEN] = core::array::from_fn(|i| -w[i]);
+        let rev: [f32; WINDOW_LEN] = core::array::from_fn(|i| w[WINDOW_LEN - 1 - i]);
+        assert!((rise_skewness(&inv, RISE_LAG) + r).abs() < 1e-4);
+        assert!((rise_skewness(&rev, RISE_LAG) + r).abs() < 1e-4);
+        // A positive gain and an offset change nothing.
+        let scaled: [f32; WINDOW_LEN] = core::array::from_fn(|i| 40.0 * w[i] + 7.0);
+        assert!((rise_skewness(&scaled, RISE_LAG) - r).abs() < 1e-3);
+        assert!(rise_skewness(&[1.0; 16], RISE_LAG).is_nan());
+        assert!(rise_skewness(&[1.0; 3], RISE_LAG).is_nan());
+    }
+
+    #[test]
     fn spikes_on_a_flat_line_are_spiky() {
         let mut w = [0.0f32; WINDOW_LEN];
         for k in [100, 333, 517, 800] {
@@ -334,6 +408,7 @@ mod tests {
             kurtosis: 0.0,
             upstroke_fraction: 0.2,
             max_harmonic_ratio: 0.3,
+            rise_skewness: 1.0,
             flags: Flags::default(),
         };
         assert!(agreement(&[q(70.0), q(74.0), q(72.0)], &T));

@@ -442,7 +442,8 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
 
 /// Exports the first-seed [`DEVICE_COMBO`] model of `run` to `export/device.ctm`.
 /// Reuses an export whose card names the same source weights and whose file still
-/// loads with this firmware (a changed format re-exports).
+/// loads with this firmware with its bounds and guard (a changed format, or an export
+/// from before them, re-exports).
 fn export_stage(
     plan: &Plan,
     run: &Path,
@@ -462,9 +463,12 @@ fn export_stage(
             .ok()
             .filter(|c| c.source_weights_sha256 == weights_sha)
             .is_some()
-        && std::fs::read(&ctm)
-            .ok()
-            .is_some_and(|b| cardiotwin_firmware::load(&b).is_ok());
+        && std::fs::read(&ctm).ok().is_some_and(|b| {
+            // An export from before `.ctm` format 4 loads too, but lacks the bounds and
+            // the guard this stage writes: export it again.
+            cardiotwin_firmware::load(&b)
+                .is_ok_and(|m| !m.bounds().is_empty() && m.guard().is_some())
+        });
     let card = if reusable {
         ModelCard::read(&card_file)?
     } else {

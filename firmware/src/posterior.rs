@@ -698,8 +698,15 @@ impl<'a> Model<'a> {
         };
         let samples = samples.get_mut(..n * d).ok_or(short)?;
         let log_q = log_q.get_mut(..n).ok_or(short)?;
+        // −Σ ln std: the de-standardisation's constant Jacobian, once for every round.
+        let log_std: f32 = self
+            .payload()
+            .biomarkers
+            .iter()
+            .map(|b| fastmath::ln(b.std))
+            .fold(0.0, |a, v| a + v);
         flow::sample_batch(self, &plans, sampler, &mut rng, fs, samples, log_q)?;
-        self.destandardise(samples, log_q);
+        self.destandardise(samples, log_q, log_std);
         let bounds = self.bounds();
         if bounds.is_empty() {
             return Ok(n);
@@ -736,7 +743,7 @@ impl<'a> Model<'a> {
                     lq.get_mut(..m).ok_or(short)?,
                 );
                 flow::sample_batch(self, &plans, sampler, &mut rng, fs, rows, lqs)?;
-                self.destandardise(rows, lqs);
+                self.destandardise(rows, lqs, log_std);
                 drawn += m;
                 for (r, &dst) in at.iter().take(m).enumerate() {
                     let new = rows.get(r * d..(r + 1) * d).ok_or(short)?;
@@ -761,15 +768,10 @@ impl<'a> Model<'a> {
     }
 
     /// Standardised draws and their base log densities → physical units and
-    /// physical-space log densities, in place.
-    fn destandardise(&self, samples: &mut [f32], log_q: &mut [f32]) {
+    /// physical-space log densities, in place (`log_std` = Σ ln std).
+    fn destandardise(&self, samples: &mut [f32], log_q: &mut [f32], log_std: f32) {
         let d = self.dim();
         let bio = &self.payload().biomarkers;
-        // −Σ ln std: the de-standardisation's constant Jacobian.
-        let mut log_std = 0.0f32;
-        for b in bio {
-            log_std += fastmath::ln(b.std);
-        }
         for (row, lq) in samples.chunks_exact_mut(d.max(1)).zip(log_q.iter_mut()) {
             let lz = *lq;
             let mut jac = -log_std;

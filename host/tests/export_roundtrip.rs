@@ -167,6 +167,26 @@ fn calibration(obs: &Observations, dim: usize) -> Calibration {
     }
 }
 
+/// Per biomarker, the median over `n` paired draws of |a − b| in the scaler's
+/// standardised units (draws `[n][d]`, physical units).
+fn median_z_error(sc: &BiomarkerScaler, a: &[f32], b: &[f32], n: usize) -> Vec<f64> {
+    let d = sc.dim();
+    (0..d)
+        .map(|j| {
+            let z = |v: f32| {
+                let v = f64::from(v);
+                let v = if sc.log[j] { v.ln() } else { v };
+                (v - sc.mean[j]) / sc.std[j]
+            };
+            let mut e: Vec<f64> = (0..n)
+                .map(|k| (z(a[k * d + j]) - z(b[k * d + j])).abs())
+                .collect();
+            e.sort_by(f64::total_cmp);
+            e[n / 2]
+        })
+        .collect()
+}
+
 fn quantised(post: &Posterior, fm: &FloatModel) -> Vec<u8> {
     let obs = observations_with(96, post.meta().signals.len(), post.n_scalars(), 5);
     let cal = calibration(&obs, post.dim());
@@ -269,17 +289,8 @@ fn quantised_posterior_follows_the_f32_reference_and_carries_the_preprocessing()
             .expect("quantised posterior");
         assert!(qt.iter().chain(&ql).all(|v| v.is_finite()));
         // Per-draw error in standardised units (common random numbers).
-        for j in 0..d {
-            let z = |v: f32| {
-                let v = f64::from(v);
-                let v = if sc.log[j] { v.ln() } else { v };
-                (v - sc.mean[j]) / sc.std[j]
-            };
-            let mut e: Vec<f64> = (0..n)
-                .map(|k| (z(qt[k * d + j]) - z(ft[k * d + j])).abs())
-                .collect();
-            e.sort_by(f64::total_cmp);
-            rel[j] = rel[j].max(e[n / 2]);
+        for (r, e) in rel.iter_mut().zip(median_z_error(sc, &qt, &ft, n)) {
+            *r = r.max(e);
         }
     }
     eprintln!("median |quantised − f32| per biomarker (standardised): {rel:?}");
@@ -451,17 +462,8 @@ fn a_contract_model_exports_as_format_4_with_its_scalars() {
                 &mut ql,
             )
             .expect("quantised");
-        for j in 0..d {
-            let z = |v: f32| {
-                let v = f64::from(v);
-                let v = if sc.log[j] { v.ln() } else { v };
-                (v - sc.mean[j]) / sc.std[j]
-            };
-            let mut e: Vec<f64> = (0..n)
-                .map(|k| (z(qt[k * d + j]) - z(ft[k * d + j])).abs())
-                .collect();
-            e.sort_by(f64::total_cmp);
-            worst_z = worst_z.max(e[n / 2]);
+        for e in median_z_error(sc, &qt, &ft, n) {
+            worst_z = worst_z.max(e);
         }
     }
     assert!(

@@ -118,19 +118,9 @@ pub fn model_kinds(post: &Posterior) -> Result<Vec<SignalKind>> {
 }
 
 /// Calibration cases from `rows` of already preprocessed `records` (which must hold
-/// the model's signals); offsets are drawn as in [`calibration_set`].
-pub fn calibration_from_records(
-    post: &Posterior,
-    records: &Records,
-    rows: &[usize],
-    seed: u64,
-) -> Result<CalibrationSet> {
-    let sensor = !post.meta().config.measurement.is_off();
-    calibration_from_records_as(post, records, rows, seed, sensor)
-}
-
-/// [`calibration_from_records`] through the model's measurement model (`sensor`) or
-/// as simulated.
+/// the model's signals, and the BCG's other axes for `sensor`); offsets are drawn as in
+/// [`calibration_set`], windows through the model's measurement model (`sensor`) or as
+/// simulated.
 pub fn calibration_from_records_as(
     post: &Posterior,
     records: &Records,

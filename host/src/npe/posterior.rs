@@ -193,11 +193,6 @@ impl Posterior {
             .collect()
     }
 
-    /// The conditioning of each input as the device runs it ([`conditionings`]).
-    pub fn conditionings(&self) -> Result<Vec<Conditioning>> {
-        conditionings(&self.meta)
-    }
-
     /// Context scalars the model takes per observation.
     pub fn n_scalars(&self) -> usize {
         self.meta.n_scalars()

@@ -52,8 +52,9 @@ fn main() {
     }
     fs::write(out.join("model.ctm"), bytes).expect("write model.ctm to OUT_DIR");
 
-    // The demo record as int16 + one f32 scale per channel (half the flash of the
-    // f32 file; the demo and the host tests read it through `demo::sample` alike).
+    // The demo record as int8 + an f32 centre and step per channel (a quarter of the
+    // f32 file's flash: the image is the product's, and the product reads a sensor, not
+    // a record; the demo and the host tests read it through `demo::sample` alike).
     let rec = root.join("shared/golden/demo_250hz.f32");
     println!("cargo:rerun-if-changed={}", rec.display());
     let raw = fs::read(&rec).unwrap_or_default();
@@ -62,17 +63,21 @@ fn main() {
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect();
     let per = vals.len() / 3;
-    let mut enc = Vec::with_capacity(vals.len() * 2 + 12);
+    let mut enc = Vec::with_capacity(vals.len() + 24);
     for ch in vals.chunks_exact(per.max(1)).take(3) {
-        let m = ch.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let scale = if m > 0.0 { m / 32767.0 } else { 1.0 };
-        enc.extend_from_slice(&scale.to_le_bytes());
+        let (lo, hi) = ch
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let centre = 0.5 * (lo + hi);
+        let step = if hi > lo { (hi - lo) / 254.0 } else { 1.0 };
+        enc.extend_from_slice(&centre.to_le_bytes());
+        enc.extend_from_slice(&step.to_le_bytes());
         for v in ch {
-            enc.extend_from_slice(
-                &((v / scale).round().clamp(-32767.0, 32767.0) as i16).to_le_bytes(),
-            );
+            enc.push(((v - centre) / step).round().clamp(-127.0, 127.0) as i8 as u8);
         }
     }
-    fs::write(out.join("demo_250hz.i16"), enc).expect("write the demo record to OUT_DIR");
+    fs::write(out.join("demo_250hz.i8"), enc).expect("write the demo record to OUT_DIR");
     println!("cargo:rustc-env=CARDIOTWIN_MODEL_NAME={name}");
 }

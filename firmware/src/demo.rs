@@ -10,24 +10,25 @@ use cardiotwin_shared::{Affine, PreprocessError, Quantizer, SignalConfig, Signal
 pub const RATE_HZ: u32 = 250;
 /// Samples per channel.
 pub const SAMPLES: usize = 2560;
-/// Three channels (apw, ppg, bcg) one after the other, each an f32 scale then
-/// `SAMPLES` int16 values, little-endian: `shared/golden/demo_250hz.f32` quantised
-/// to 1/32767 of each channel's largest magnitude by `build.rs` (half the flash).
-pub const RECORD: &[u8; 3 * (4 + SAMPLES * 2)] =
-    include_bytes!(concat!(env!("OUT_DIR"), "/demo_250hz.i16"));
+/// Three channels (apw, ppg, bcg) one after the other, each an f32 centre, an f32
+/// step, then `SAMPLES` int8 values, little-endian: `shared/golden/demo_250hz.f32`
+/// quantised to 1/254 of each channel's range by `build.rs` (a quarter of the flash).
+pub const RECORD: &[u8; 3 * (8 + SAMPLES)] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/demo_250hz.i8"));
 
 /// Sample `i` of channel `kind` (0 outside the record).
 pub fn sample(kind: SignalKind, i: usize) -> f32 {
     if i >= SAMPLES {
         return 0.0;
     }
-    let ch = usize::from(kind.code()) * (4 + SAMPLES * 2);
-    let at = ch + 4 + 2 * i;
-    match (RECORD.get(ch..ch + 4), RECORD.get(at..at + 2)) {
-        (Some(s), Some(b)) => {
-            f32::from(i16::from_le_bytes([b[0], b[1]]))
-                * f32::from_le_bytes([s[0], s[1], s[2], s[3]])
-        }
+    let ch = usize::from(kind.code()) * (8 + SAMPLES);
+    let f = |at: usize| {
+        RECORD
+            .get(at..at + 4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    match (f(ch), f(ch + 4), RECORD.get(ch + 8 + i)) {
+        (Some(centre), Some(step), Some(&q)) => f32::from(q as i8) * step + centre,
         _ => 0.0,
     }
 }

@@ -9,6 +9,8 @@
 //! - [`kernels`]: int8 convolution, max-pool and dense kernels, portable and
 //!   Cortex-M4 DSP (`SMLAD`), bit-identical.
 //! - [`rng`]: the seeded PRNG and Gaussian draws (same bits on host and device).
+//! - [`verdict`]: the out-of-distribution verdict (signal quality of every window,
+//!   heart-rate agreement, the embedding guard), as `infer` gives it on the host.
 //! - [`build`] (feature `export`, std): the f32 model description, quantisation to
 //!   `.ctm` bytes and the f32 reference posterior.
 //! - [`demo`]: the built-in demo record and the constants the board demo uses, so
@@ -34,6 +36,7 @@ pub mod limits;
 pub mod model;
 pub mod posterior;
 pub mod rng;
+pub mod verdict;
 
 #[cfg(feature = "export")]
 pub mod build;

@@ -95,6 +95,9 @@ pub struct QualityReport {
     /// Quantiles (1, 5, 50, 95, 99 %) of each statistic over the genuine windows
     /// through the measurement model, per signal: what the thresholds are set on.
     pub genuine_quantiles: BTreeMap<String, BTreeMap<&'static str, [f32; 5]>>,
+    /// The same quantiles over the BCG given in the PPG slot (what a check that tells
+    /// the two apart must separate from the genuine PPG's).
+    pub bcg_as_ppg_quantiles: BTreeMap<&'static str, [f32; 5]>,
 }
 
 /// The 1, 5, 50, 95 and 99 % quantiles of the finite values of `v`.
@@ -113,6 +116,28 @@ fn quantiles(mut v: Vec<f32>) -> [f32; 5] {
 
 /// A named statistic of a window's quality.
 type Statistic = (&'static str, fn(&Quality) -> f32);
+
+/// The statistics whose quantiles the report carries.
+const STATISTICS: [Statistic; 10] = [
+    ("periodicity", |q| q.periodicity),
+    ("hr_bpm", |q| q.hr_bpm),
+    ("kurtosis", |q| q.kurtosis),
+    ("upstroke_fraction", |q| q.upstroke_fraction),
+    ("max_harmonic_ratio", |q| q.max_harmonic_ratio),
+    ("rise_skewness", |q| q.rise_skewness),
+    ("skewness", |q| q.skewness),
+    ("beat_rise_skewness", |q| q.beat_rise_skewness),
+    ("beat_skewness", |q| q.beat_skewness),
+    ("roughness", |q| q.roughness),
+];
+
+/// Each statistic's quantiles over `qs`.
+fn statistic_quantiles(qs: &[Quality]) -> BTreeMap<&'static str, [f32; 5]> {
+    STATISTICS
+        .iter()
+        .map(|(k, f)| (*k, quantiles(qs.iter().map(f).collect())))
+        .collect()
+}
 
 fn tally(signal: &str, case: &str, kind: &'static str, qs: &[Quality]) -> Rate {
     let mut by_flag = BTreeMap::new();
@@ -391,21 +416,7 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
             let sl = window(&rec, slot, r, Some(&tenth))?;
             slow.push(assess(kind, &sl, &t));
         }
-        let stats: [Statistic; 6] = [
-            ("periodicity", |q| q.periodicity),
-            ("hr_bpm", |q| q.hr_bpm),
-            ("kurtosis", |q| q.kurtosis),
-            ("upstroke_fraction", |q| q.upstroke_fraction),
-            ("max_harmonic_ratio", |q| q.max_harmonic_ratio),
-            ("rise_skewness", |q| q.rise_skewness),
-        ];
-        genuine_quantiles.insert(
-            name.to_string(),
-            stats
-                .iter()
-                .map(|(k, f)| (*k, quantiles(sensed.iter().map(f).collect())))
-                .collect(),
-        );
+        genuine_quantiles.insert(name.to_string(), statistic_quantiles(&sensed));
         rates.push(tally(name, "simulated", "false_alarm", &clean));
         rates.push(tally(
             name,
@@ -415,14 +426,12 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
         ));
         rates.push(tally(name, "white noise", "detection", &white));
         rates.push(tally(name, "flat line with spikes", "detection", &spikes));
-        if kind != SignalKind::Bcg {
-            rates.push(tally(name, "inverted", "detection", &inverted));
-            rates.push(tally(name, "time-reversed", "detection", &reversed));
-        }
+        rates.push(tally(name, "inverted", "detection", &inverted));
+        rates.push(tally(name, "time-reversed", "detection", &reversed));
         rates.push(tally(name, "rate declared 10x too low", "detection", &slow));
     }
     // The BCG in the PPG slot: the BCG stream through the PPG's band.
-    {
+    let bcg_as_ppg_quantiles = {
         let slot = rec.slot(SignalKind::Bcg)?;
         let band = SignalConfig::default_for(SignalKind::Ppg);
         let mut qs = Vec::new();
@@ -436,7 +445,8 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
             qs.push(assess(SignalKind::Ppg, &w, &t));
         }
         rates.push(tally("ppg", "BCG in the PPG slot", "detection", &qs));
-    }
+        statistic_quantiles(&qs)
+    };
     // Heart-rate agreement: genuine triples, and the PPG of record r beside the APW
     // of record r + 1.
     let disagree = |qs: &[Quality]| !agreement(qs, &t);
@@ -475,6 +485,7 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
         n_records: n,
         rates,
         genuine_quantiles,
+        bcg_as_ppg_quantiles,
     })
 }
 
@@ -519,6 +530,13 @@ pub fn run(args: &QualityArgs) -> Result<()> {
                 q[0], q[1], q[2], q[3], q[4]
             );
         }
+    }
+    println!("\nthe BCG in the PPG slot: the same quantiles\n");
+    for (k, q) in &report.bcg_as_ppg_quantiles {
+        println!(
+            " ppg {k:<20} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+            q[0], q[1], q[2], q[3], q[4]
+        );
     }
     Ok(())
 }

@@ -36,6 +36,9 @@ pub const HR_RANGE_BPM: (f32, f32) = (35.0, 170.0);
 /// Shortest window the features are defined on: two periods of the slowest rate.
 pub const MIN_WINDOW: usize = 2 * (60 * MODEL_RATE_HZ as usize) / 35 + 2;
 
+/// Longest window the features are defined on (one model window).
+pub const MAX_WINDOW: usize = crate::WINDOW_LEN;
+
 /// Number of features in [`PulseFeatures::to_array`].
 pub const N_FEATURES: usize = 9 + 3 * (HARMONICS - 1) + ACF_LAGS;
 
@@ -44,6 +47,11 @@ pub const N_FEATURES: usize = 9 + 3 * (HARMONICS - 1) + ACF_LAGS;
 pub enum FeatureError {
     /// Fewer samples than [`MIN_WINDOW`].
     TooShort {
+        /// Samples given.
+        len: usize,
+    },
+    /// More samples than [`MAX_WINDOW`] (the features' working buffers hold that many).
+    TooLong {
         /// Samples given.
         len: usize,
     },
@@ -121,34 +129,66 @@ impl PulseFeatures {
     }
 }
 
-/// Normalised autocorrelation of the centred window `y` (variance `var`) at `lag`:
-/// the mean lagged product over the overlap, divided by the variance.
-fn acf(y: &[f32], mean: f32, var: f32, lag: usize) -> f32 {
-    if lag >= y.len() {
+/// Shortest and longest beat lag looked for, samples at [`MODEL_RATE_HZ`]: the floor
+/// of 60 fs / 170 bpm and the ceiling of 60 fs / 35 bpm.
+const LAG_LO: usize = 60 * MODEL_RATE_HZ as usize / 170;
+const LAG_HI: usize = (60 * MODEL_RATE_HZ as usize).div_ceil(35);
+/// The coarse search of the beat lag runs on every `DECIMATE`-th sample of the centred
+/// window, at lags that are multiples of `DECIMATE`: 1/16 of the full search's
+/// products. Its winner is refined at every lag and every sample, so the period and
+/// periodicity reported are the full-resolution ones. (The full search cost ~0.4 M
+/// instructions per window on the Cortex-M4F, where the whole inference has 20 M.)
+const DECIMATE: usize = 4;
+/// Lags either side of a coarse winner searched at full resolution (half the coarse
+/// step), followed uphill for at most as many more.
+const REFINE: usize = DECIMATE / 2;
+
+/// Mean lagged product of `y` at `lag` over the overlap, divided by `var`. (Not
+/// inlined: its six call sites would each carry an unrolled copy into the wearable's
+/// flash.)
+#[inline(never)]
+fn acf_at(y: &[f32], var: f32, lag: usize) -> f32 {
+    let lagged = y.get(lag..).unwrap_or(&[]);
+    if lagged.is_empty() {
         return 0.0;
     }
-    let n = y.len() - lag;
     let mut s = 0.0f32;
-    for i in 0..n {
-        s += (y[i] - mean) * (y[i + lag] - mean);
+    for (a, b) in y.iter().zip(lagged) {
+        s += a * b;
     }
-    s / n as f32 / var
+    s / lagged.len() as f32 / var
 }
 
-/// The lag in `lo..=hi` where the autocorrelation peaks, interpolated, and its value.
-fn acf_peak(y: &[f32], mean: f32, var: f32, lo: usize, hi: usize) -> (f32, f32) {
+/// The full-resolution peak of the autocorrelation of the centred window `yc` within
+/// `REFINE` lags of `centre` (inside `LAG_LO..=LAG_HI`, followed uphill for at most
+/// `REFINE` more lags), parabolically interpolated: (lag, value).
+fn refine_peak(yc: &[f32], var: f32, centre: usize) -> (f32, f32) {
+    let lo = centre.saturating_sub(REFINE).max(LAG_LO);
+    let hi = (centre + REFINE).min(LAG_HI);
     let (mut best, mut best_v) = (lo, f32::NEG_INFINITY);
     for lag in lo..=hi {
-        let v = acf(y, mean, var, lag);
+        let v = acf_at(yc, var, lag);
         if v > best_v {
             best = lag;
             best_v = v;
         }
     }
-    // Parabola through the neighbours (inside the range only).
-    if best > lo && best < hi {
-        let a = acf(y, mean, var, best - 1);
-        let c = acf(y, mean, var, best + 1);
+    // A winner at the edge of the refined range: follow the slope.
+    let mut steps = 0;
+    while steps < REFINE && (best == lo && best > LAG_LO || best == hi && best < LAG_HI) {
+        let next = if best == lo { best - 1 } else { best + 1 };
+        let v = acf_at(yc, var, next);
+        if v <= best_v {
+            break;
+        }
+        best = next;
+        best_v = v;
+        steps += 1;
+    }
+    // Parabola through the neighbours (inside the search range only).
+    if best > LAG_LO && best < LAG_HI {
+        let a = acf_at(yc, var, best - 1);
+        let c = acf_at(yc, var, best + 1);
         let den = a - 2.0 * best_v + c;
         if den < 0.0 {
             let d = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
@@ -158,19 +198,113 @@ fn acf_peak(y: &[f32], mean: f32, var: f32, lo: usize, hi: usize) -> (f32, f32) 
     (best as f32, best_v)
 }
 
-/// The features of `window` (model-rate samples, [`MODEL_RATE_HZ`]).
-pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
+/// The lag (a multiple of `DECIMATE`, in `lo..=hi` within the search range) where
+/// the autocorrelation of the decimated centred window `dec` peaks.
+fn coarse_peak(dec: &[f32], var: f32, lo: usize, hi: usize) -> usize {
+    let first = lo.max(LAG_LO).div_ceil(DECIMATE);
+    let last = hi.min(LAG_HI) / DECIMATE;
+    let (mut best, mut best_v) = (first, f32::NEG_INFINITY);
+    for l in first..=last {
+        let v = acf_at(dec, var, l);
+        if v > best_v {
+            best = l;
+            best_v = v;
+        }
+    }
+    best * DECIMATE
+}
+
+/// Sine and cosine of `x` for |x| ≤ π (Taylor series to x¹⁵ after halving the argument
+/// twice: within 5e-7 of libm's). Plain `f32` arithmetic, so the host and the wearable
+/// agree to the bit.
+fn sin_cos(x: f32) -> (f32, f32) {
+    let h = x * 0.25;
+    let h2 = h * h;
+    let mut s = 1.0f32;
+    let mut c = 1.0f32;
+    // Horner, from the highest term.
+    for k in (1..=7).rev() {
+        let k = k as f32;
+        s = 1.0 - h2 / ((2.0 * k) * (2.0 * k + 1.0)) * s;
+        c = 1.0 - h2 / ((2.0 * k - 1.0) * (2.0 * k)) * c;
+    }
+    let (mut sn, mut cs) = (h * s, c);
+    // Two doublings: sin 2a = 2 sin a cos a, cos 2a = 1 − 2 sin² a.
+    for _ in 0..2 {
+        let s2 = 2.0 * sn * cs;
+        cs = 1.0 - 2.0 * sn * sn;
+        sn = s2;
+    }
+    (sn, cs)
+}
+
+/// The rhythm, mean beat and harmonic content of a window: everything of the features
+/// except the harmonic phases and the fixed-lag autocorrelation, and all the
+/// signal-quality checks need (`crate::quality`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pulse {
+    /// Window mean.
+    pub mean: f32,
+    /// Window variance.
+    pub var: f32,
+    /// Smallest and largest sample.
+    pub range: (f32, f32),
+    /// Beat period, samples (fractional).
+    pub lag: f32,
+    /// Normalised autocorrelation at the beat period.
+    pub periodicity: f32,
+    /// Largest minus smallest value of the folded mean beat.
+    pub beat_amplitude: f32,
+    /// Phase bins from the mean beat's foot (minimum) to its peak (maximum).
+    pub rise_bins: usize,
+    /// The folded mean beat, [`FOLD_BINS`] phase bins.
+    pub beat: [f32; FOLD_BINS],
+    /// Hann-tapered DFT at k / period, k = 1..=HARMONICS: real parts.
+    pub re: [f32; HARMONICS],
+    /// Imaginary parts.
+    pub im: [f32; HARMONICS],
+}
+
+impl Pulse {
+    /// Amplitude of harmonic `k` (0 = the fundamental); Hann's coherent gain is 1/2,
+    /// so amplitude = 2|X| / (n/2).
+    pub fn amplitude(&self, k: usize, n: usize) -> f32 {
+        match (self.re.get(k), self.im.get(k)) {
+            (Some(r), Some(i)) => 4.0 * libm::sqrtf(r * r + i * i) / n as f32,
+            _ => 0.0,
+        }
+    }
+}
+
+/// [`Pulse`] of `window` (model-rate samples, [`MODEL_RATE_HZ`]; at most
+/// [`MAX_WINDOW`]).
+pub fn pulse(window: &[f32]) -> Result<Pulse, FeatureError> {
     let len = window.len();
     if len < MIN_WINDOW {
         return Err(FeatureError::TooShort { len });
     }
+    if len > MAX_WINDOW {
+        return Err(FeatureError::TooLong { len });
+    }
     if let Some(index) = window.iter().position(|v| !v.is_finite()) {
         return Err(FeatureError::NotFinite { index });
     }
-    let fs = MODEL_RATE_HZ as f32;
     let n = len as f32;
     let mean = window.iter().sum::<f32>() / n;
-    let var = window.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    // The centred window (the autocorrelation's and the DFT's input) and every
+    // DECIMATE-th sample of it (the coarse search's).
+    let mut yc = [0.0f32; MAX_WINDOW];
+    let mut dec = [0.0f32; MAX_WINDOW / DECIMATE];
+    let yc = &mut yc[..len];
+    for (c, &v) in yc.iter_mut().zip(window) {
+        *c = v - mean;
+    }
+    let n_dec = len.div_ceil(DECIMATE);
+    for (d, &c) in dec.iter_mut().zip(yc.iter().step_by(DECIMATE)) {
+        *d = c;
+    }
+    let dec = &dec[..n_dec];
+    let var = yc.iter().map(|c| c * c).sum::<f32>() / n;
     let (lo_v, hi_v) = window
         .iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
@@ -180,18 +314,15 @@ pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
         return Err(FeatureError::Flat);
     }
 
-    // Rhythm: the strongest autocorrelation peak among the plausible beat lags; a peak
-    // near half that lag almost as strong is the true period (the longer one is two
-    // beats).
-    let lag_lo = libm::floorf(60.0 * fs / HR_RANGE_BPM.1) as usize;
-    let lag_hi = libm::ceilf(60.0 * fs / HR_RANGE_BPM.0) as usize;
-    let (mut lag, mut periodicity) = acf_peak(window, mean, var, lag_lo, lag_hi);
+    // Rhythm: the strongest autocorrelation peak among the plausible beat lags, coarse
+    // then refined.
+    let (mut lag, mut periodicity) = refine_peak(yc, var, coarse_peak(dec, var, LAG_LO, LAG_HI));
     // A clean periodic window correlates as well at 2, 3 or 4 periods as at one: take
     // the shortest submultiple of the peak that is (almost) as strong.
     for k in [4.0f32, 3.0, 2.0] {
         let sub = libm::roundf(lag / k) as usize;
-        if sub.saturating_sub(3) >= lag_lo {
-            let (l2, v2) = acf_peak(window, mean, var, sub - 3, sub + 3);
+        if sub.saturating_sub(3) >= LAG_LO {
+            let (l2, v2) = refine_peak(yc, var, coarse_peak(dec, var, sub - 3, sub + 3));
             if v2 >= 0.85 * periodicity {
                 lag = l2;
                 periodicity = v2;
@@ -199,16 +330,20 @@ pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
             }
         }
     }
-    let period_s = lag / fs;
 
-    // The mean beat: fold at the (fractional) period.
+    // The mean beat: fold at the (fractional) period, the phase carried sample to
+    // sample.
     let mut sum = [0.0f32; FOLD_BINS];
     let mut count = [0u32; FOLD_BINS];
-    for (i, &v) in window.iter().enumerate() {
-        let phase = libm::fmodf(i as f32, lag) / lag;
-        let b = ((phase * FOLD_BINS as f32) as usize).min(FOLD_BINS - 1);
+    let mut at = 0.0f32;
+    for &v in window.iter() {
+        let b = ((at / lag * FOLD_BINS as f32) as usize).min(FOLD_BINS - 1);
         sum[b] += v;
         count[b] += 1;
+        at += 1.0;
+        if at >= lag {
+            at -= lag;
+        }
     }
     let mut beat = [0.0f32; FOLD_BINS];
     for b in 0..FOLD_BINS {
@@ -227,35 +362,61 @@ pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
             i_max = b;
         }
     }
-    let beat_amplitude = beat[i_max] - beat[i_min];
-    let rise_bins = (i_max + FOLD_BINS - i_min) % FOLD_BINS;
-    let upstroke_s = rise_bins as f32 / FOLD_BINS as f32 * period_s;
 
-    // Shape: Hann-tapered DFT at k / period, phases relative to k × the fundamental's.
+    // Shape: Hann-tapered DFT at k / period. The taper is applied in place (the
+    // autocorrelation is done with `yc`), then each harmonic's phasor is rotated
+    // sample to sample (one complex product) instead of evaluating a sine and a
+    // cosine per sample and harmonic.
+    let two_pi = 2.0 * core::f32::consts::PI;
+    let (t_sin, t_cos) = sin_cos(two_pi / (n - 1.0));
+    let mut tz = (1.0f32, 0.0f32);
+    for c in yc.iter_mut() {
+        *c *= 0.5 - 0.5 * tz.0;
+        tz = (tz.0 * t_cos - tz.1 * t_sin, tz.0 * t_sin + tz.1 * t_cos);
+    }
     let mut re = [0.0f32; HARMONICS];
     let mut im = [0.0f32; HARMONICS];
-    let two_pi = 2.0 * core::f32::consts::PI;
-    for (i, &v) in window.iter().enumerate() {
-        let taper = 0.5 - 0.5 * libm::cosf(two_pi * i as f32 / (n - 1.0));
-        let y = (v - mean) * taper;
-        for k in 0..HARMONICS {
-            // The phase wrapped per sample keeps the argument small in f32.
-            let cycles = libm::fmodf(i as f32 * (k + 1) as f32, lag) / lag;
-            let arg = two_pi * cycles;
-            re[k] += y * libm::cosf(arg);
-            im[k] -= y * libm::sinf(arg);
+    for k in 0..HARMONICS {
+        // The angle per sample, 2π (k + 1) / lag, wrapped into [−π, π].
+        let cycles = (k + 1) as f32 / lag;
+        let (sn, cs) = sin_cos(two_pi * (cycles - libm::roundf(cycles)));
+        let (mut zr, mut zi) = (1.0f32, 0.0f32);
+        let (mut r, mut i) = (0.0f32, 0.0f32);
+        for &y in yc.iter() {
+            r += y * zr;
+            i -= y * zi;
+            (zr, zi) = (zr * cs - zi * sn, zr * sn + zi * cs);
         }
+        re[k] = r;
+        im[k] = i;
     }
-    // Hann's coherent gain is 1/2: amplitude = 2|X| / (n/2).
-    let amp = |k: usize| 4.0 * libm::sqrtf(re[k] * re[k] + im[k] * im[k]) / n;
-    let phase = |k: usize| libm::atan2f(im[k], re[k]);
-    let fundamental = amp(0);
+    Ok(Pulse {
+        mean,
+        var,
+        range: (lo_v, hi_v),
+        lag,
+        periodicity,
+        beat_amplitude: beat[i_max] - beat[i_min],
+        rise_bins: (i_max + FOLD_BINS - i_min) % FOLD_BINS,
+        beat,
+        re,
+        im,
+    })
+}
+
+/// The features of `window` (model-rate samples, [`MODEL_RATE_HZ`]).
+pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
+    let p = pulse(window)?;
+    let len = window.len();
+    let period_s = p.lag / MODEL_RATE_HZ as f32;
+    let phase = |k: usize| libm::atan2f(p.im[k], p.re[k]);
+    let fundamental = p.amplitude(0, len);
     let mut harmonic_ratio = [0.0; HARMONICS - 1];
     let mut harmonic_cos = [0.0; HARMONICS - 1];
     let mut harmonic_sin = [0.0; HARMONICS - 1];
     for k in 1..HARMONICS {
         harmonic_ratio[k - 1] = if fundamental > 0.0 {
-            amp(k) / fundamental
+            p.amplitude(k, len) / fundamental
         } else {
             0.0
         };
@@ -263,20 +424,23 @@ pub fn pulse_features(window: &[f32]) -> Result<PulseFeatures, FeatureError> {
         harmonic_cos[k - 1] = libm::cosf(psi);
         harmonic_sin[k - 1] = libm::sinf(psi);
     }
-
+    let mut yc = [0.0f32; MAX_WINDOW];
+    for (c, &v) in yc.iter_mut().zip(window) {
+        *c = v - p.mean;
+    }
     let mut acf_fixed = [0.0; ACF_LAGS];
     for (j, a) in acf_fixed.iter_mut().enumerate() {
-        *a = acf(window, mean, var, (j + 1) * ACF_STEP);
+        *a = acf_at(&yc[..len], p.var, (j + 1) * ACF_STEP);
     }
     Ok(PulseFeatures {
-        mean,
-        sd: libm::sqrtf(var),
-        peak_to_peak: hi_v - lo_v,
+        mean: p.mean,
+        sd: libm::sqrtf(p.var),
+        peak_to_peak: p.range.1 - p.range.0,
         period_s,
         hr_bpm: 60.0 / period_s,
-        periodicity,
-        beat_amplitude,
-        upstroke_s,
+        periodicity: p.periodicity,
+        beat_amplitude: p.beat_amplitude,
+        upstroke_s: p.rise_bins as f32 / FOLD_BINS as f32 * period_s,
         fundamental,
         harmonic_ratio,
         harmonic_cos,
@@ -388,12 +552,71 @@ mod tests {
     }
 
     #[test]
+    fn sin_cos_is_within_1e6_of_libm_over_minus_pi_to_pi() {
+        let mut worst = 0.0f32;
+        for i in -1000..=1000 {
+            let x = i as f32 * core::f32::consts::PI / 1000.0;
+            let (s, c) = sin_cos(x);
+            worst = worst
+                .max((s - libm::sinf(x)).abs())
+                .max((c - libm::cosf(x)).abs());
+        }
+        // Measured: 4.8e-7 (one ulp near ±1 after the doublings).
+        assert!(worst < 1e-6, "{worst}");
+    }
+
+    /// The coarse-then-refined search finds the lag the exhaustive full-resolution
+    /// search finds, on noisy pulses over the prior's heart rates.
+    #[test]
+    fn the_coarse_search_finds_the_exhaustive_search_peak() {
+        let mut s = 0x2545_F491u32;
+        let mut noise = || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            s as f32 / u32::MAX as f32 - 0.5
+        };
+        for (i, bpm) in [38.0f32, 47.0, 61.0, 75.0, 88.0, 103.0, 127.0, 139.0, 149.0]
+            .into_iter()
+            .enumerate()
+        {
+            let mut w = pulse(bpm, 0.12 + 0.04 * i as f32, 0.1 * i as f32);
+            for v in w.iter_mut() {
+                *v += 8.0 * noise();
+            }
+            let p = super::pulse(&w).unwrap();
+            let mean = p.mean;
+            let yc: [f32; WINDOW_LEN] = core::array::from_fn(|i| w[i] - mean);
+            let (best, _) = (LAG_LO..=LAG_HI)
+                .map(|l| (l, acf_at(&yc, p.var, l)))
+                .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+            // The exhaustive peak or one of its submultiples (the search takes the
+            // shortest that correlates almost as well).
+            let ok = [1.0f32, 2.0, 3.0, 4.0]
+                .iter()
+                .any(|k| (p.lag * k - best as f32).abs() <= 1.0 + *k);
+            assert!(ok, "{bpm} bpm: lag {} against the exhaustive {best}", p.lag);
+            assert!(
+                (60.0 * MODEL_RATE_HZ as f32 / p.lag - bpm).abs() < 0.5,
+                "{bpm}: {}",
+                p.lag
+            );
+        }
+    }
+
+    #[test]
     fn bad_windows_are_errors() {
         assert_eq!(
             pulse_features(&[1.0; 100]),
             Err(FeatureError::TooShort { len: 100 })
         );
         assert_eq!(pulse_features(&[1.0; WINDOW_LEN]), Err(FeatureError::Flat));
+        assert_eq!(
+            pulse_features(&[1.0; WINDOW_LEN + 1]),
+            Err(FeatureError::TooLong {
+                len: WINDOW_LEN + 1
+            })
+        );
         let mut w = pulse(70.0, 0.2, 0.0);
         w[17] = f32::NAN;
         assert_eq!(

@@ -11,6 +11,8 @@
 //! | heart rate inside the search range, away from its ends | 35–170 bpm | a rate error of the declared sampling rate (×10 or ÷10) |
 //! | excess kurtosis | ≤ [`Thresholds::max_kurtosis`] | spikes on a flat line, single artefacts |
 //! | PPG/APW upstroke (foot → peak) as a fraction of the beat | < [`Thresholds::max_upstroke_fraction`] | an inverted or time-reversed PPG/APW (the fall becomes the rise) |
+//! | rise skewness of the window ([`rise_skewness`]) and, for the BCG, of its mean beat ([`beat_rise_skewness`]) | above `min_rise_skewness_*`, `min_beat_rise_skewness_bcg` | an inverted or time-reversed signal |
+//! | skewness of the PPG's/APW's mean beat | ≥ `min_beat_skewness_*` | an inverted PPG/APW, a BCG in the PPG slot |
 //! | channels' heart rates (in [`agreement`]) | within [`Thresholds::hr_agreement_bpm`] or [`Thresholds::hr_agreement_rel`] | a signal in the wrong slot, a channel from another recording |
 //!
 //! The thresholds ([`Thresholds::DEFAULT`]) were set on simulated validation windows
@@ -19,11 +21,18 @@
 //! quantile of the genuine windows. The largest harmonic-to-fundamental ratio is
 //! reported but not checked: it exceeds 1 on 5 % of genuine windows (where the
 //! autocorrelation picks twice the period), so it cannot flag a wrong signal without
-//! flagging genuine ones; telling a BCG in the PPG slot from a PPG is the embedding
+//! flagging genuine ones. The shape checks catch part of the BCG's corruptions and of
+//! a BCG in the PPG slot (their statistics overlap the genuine windows' over the
+//! prior; `docs/notes/signal-quality.md` gives the rates); the rest is the embedding
 //! distance's job.
+//!
+//! Cost on the Cortex-M4F: ~0.24 M instructions per window (`qemu-infer`'s
+//! `quality` stage), most of it the beat-period search, coarse on every fourth sample
+//! and then refined (`features::pulse`).
 
+use crate::MODEL_RATE_HZ;
 use crate::SignalKind;
-use crate::features::{FeatureError, HR_RANGE_BPM, pulse_features};
+use crate::features::{FOLD_BINS, FeatureError, HARMONICS, HR_RANGE_BPM, pulse};
 
 /// Limits of a genuine window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,6 +52,17 @@ pub struct Thresholds {
     pub min_rise_skewness_ppg: f32,
     /// The same for the APW.
     pub min_rise_skewness_apw: f32,
+    /// The same for the BCG (its I–J–K complex rises to J faster than it falls).
+    pub min_rise_skewness_bcg: f32,
+    /// Lowest skewness of the BCG's folded mean beat's differences
+    /// ([`beat_rise_skewness`]): the same rule with the noise averaged out.
+    pub min_beat_rise_skewness_bcg: f32,
+    /// Lowest skewness of a PPG's folded mean beat's values: a narrow systolic peak
+    /// above a broad floor skews positive; inverted, or a BCG in its slot, it does
+    /// not.
+    pub min_beat_skewness_ppg: f32,
+    /// The same for the APW.
+    pub min_beat_skewness_apw: f32,
     /// Highest ratio of a third or higher harmonic to the fundamental (when it also
     /// outweighs the second), PPG and APW.
     pub max_harmonic_ratio: f32,
@@ -66,6 +86,12 @@ impl Thresholds {
         // wander, motion and 1/f noise at the lowest SNRs flatten the statistic).
         min_rise_skewness_ppg: -0.35,
         min_rise_skewness_apw: -0.65,
+        // Below the genuine 1 % quantiles on validation (session 24): BCG rise
+        // −0.358, BCG beat rise −0.468, PPG beat skewness 0.267, APW 0.214.
+        min_rise_skewness_bcg: -0.40,
+        min_beat_rise_skewness_bcg: -0.50,
+        min_beat_skewness_ppg: 0.25,
+        min_beat_skewness_apw: 0.19,
         // The genuine 99 % quantiles: PPG 1.39, APW 1.35.
         max_harmonic_ratio: 1.5,
         hr_agreement_bpm: 5.0,
@@ -91,15 +117,19 @@ impl Flags {
     /// A third or higher harmonic outweighs both the fundamental and the second: the
     /// "beat" holds several beats (a rate error).
     pub const SEVERAL_BEATS: u8 = 1 << 5;
+    /// The mean beat's values skew the wrong way for this signal: inverted, or
+    /// another signal in its slot (a BCG given as the PPG).
+    pub const SKEWED: u8 = 1 << 6;
 
     /// Every flag with its name, in bit order.
-    pub const NAMES: [(u8, &'static str); 6] = [
+    pub const NAMES: [(u8, &'static str); 7] = [
         (Self::NOT_PERIODIC, "not_periodic"),
         (Self::RATE_AT_LIMIT, "rate_at_limit"),
         (Self::SPIKY, "spiky"),
         (Self::REVERSED, "reversed"),
         (Self::NO_FEATURES, "no_features"),
         (Self::SEVERAL_BEATS, "several_beats"),
+        (Self::SKEWED, "skewed"),
     ];
 
     /// No check failed.
@@ -131,18 +161,33 @@ pub struct Quality {
     pub max_harmonic_ratio: f32,
     /// Skewness of the window's 32 ms differences ([`rise_skewness`]).
     pub rise_skewness: f32,
+    /// Skewness of the window's samples ([`skewness`]).
+    pub skewness: f32,
+    /// Skewness of the folded mean beat's bin-to-bin differences, taken round the
+    /// cycle ([`beat_rise_skewness`]): the rise skewness with the noise averaged out.
+    pub beat_rise_skewness: f32,
+    /// Skewness of the folded mean beat's values.
+    pub beat_skewness: f32,
+    /// Power of the 32 ms differences over the window's variance (how much of the
+    /// window moves faster than a beat).
+    pub roughness: f32,
     /// Failed checks.
     pub flags: Flags,
 }
 
 /// Checks one preprocessed window of `kind` (any affine scaling; model rate).
 pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
-    let kurtosis = excess_kurtosis(window);
-    let rise = rise_skewness(window, RISE_LAG);
-    let f = match pulse_features(window) {
+    let (skew, kurtosis, var) = moments(window.iter().copied());
+    let lagged = window.get(RISE_LAG..).unwrap_or(&[]);
+    let (rise, _, diff_var) = moments(lagged.iter().zip(window).map(|(a, b)| a - b));
+    let roughness = diff_var / var;
+    let f = match pulse(window) {
         Ok(f) => f,
         Err(
-            FeatureError::TooShort { .. } | FeatureError::NotFinite { .. } | FeatureError::Flat,
+            FeatureError::TooShort { .. }
+            | FeatureError::TooLong { .. }
+            | FeatureError::NotFinite { .. }
+            | FeatureError::Flat,
         ) => {
             return Quality {
                 hr_bpm: f32::NAN,
@@ -152,22 +197,32 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
                 upstroke_fraction: f32::NAN,
                 max_harmonic_ratio: f32::NAN,
                 rise_skewness: rise,
+                skewness: skew,
+                beat_rise_skewness: f32::NAN,
+                beat_skewness: f32::NAN,
+                roughness,
                 flags: Flags(Flags::NO_FEATURES),
             };
         }
     };
+    let hr_bpm = 60.0 * MODEL_RATE_HZ as f32 / f.lag;
     let rho = f.periodicity.clamp(0.0, 1.0 - 1e-6);
     let snr_db = if rho > 0.0 {
         10.0 * libm::log10f(rho / (1.0 - rho))
     } else {
         f32::NEG_INFINITY
     };
-    let upstroke_fraction = if f.period_s > 0.0 {
-        f.upstroke_s / f.period_s
-    } else {
-        f32::NAN
-    };
-    let max_harmonic_ratio = f.harmonic_ratio.iter().copied().fold(0.0f32, f32::max);
+    let upstroke_fraction = f.rise_bins as f32 / FOLD_BINS as f32;
+    let fundamental = f.amplitude(0, window.len());
+    let mut ratio = [0.0f32; HARMONICS - 1];
+    for (k, r) in ratio.iter_mut().enumerate() {
+        if fundamental > 0.0 {
+            *r = f.amplitude(k + 1, window.len()) / fundamental;
+        }
+    }
+    let max_harmonic_ratio = ratio.iter().copied().fold(0.0f32, f32::max);
+    let beat_rise_skewness = beat_rise_skewness(&f.beat);
+    let beat_skewness = moments(f.beat.iter().copied()).0;
     let mut flags = 0u8;
     let min_p = match kind {
         SignalKind::Bcg => t.min_periodicity_bcg,
@@ -177,27 +232,45 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
         flags |= Flags::NOT_PERIODIC;
     }
     let (lo, hi) = HR_RANGE_BPM;
-    if !(f.hr_bpm >= lo * (1.0 + t.hr_edge_rel) && f.hr_bpm <= hi * (1.0 - t.hr_edge_rel)) {
+    if !(hr_bpm >= lo * (1.0 + t.hr_edge_rel) && hr_bpm <= hi * (1.0 - t.hr_edge_rel)) {
         flags |= Flags::RATE_AT_LIMIT;
     }
     if kurtosis.is_nan() || kurtosis > t.max_kurtosis {
         flags |= Flags::SPIKY;
     }
-    let min_rise = match kind {
-        SignalKind::Apw => t.min_rise_skewness_apw,
-        SignalKind::Ppg | SignalKind::Bcg => t.min_rise_skewness_ppg,
+    let reversed = match kind {
+        SignalKind::Ppg | SignalKind::Apw => {
+            let min_rise = if kind == SignalKind::Apw {
+                t.min_rise_skewness_apw
+            } else {
+                t.min_rise_skewness_ppg
+            };
+            upstroke_fraction.is_nan()
+                || upstroke_fraction >= t.max_upstroke_fraction
+                || rise.is_nan()
+                || rise < min_rise
+        }
+        SignalKind::Bcg => {
+            rise.is_nan()
+                || rise < t.min_rise_skewness_bcg
+                || beat_rise_skewness.is_nan()
+                || beat_rise_skewness < t.min_beat_rise_skewness_bcg
+        }
     };
-    if kind != SignalKind::Bcg
-        && (upstroke_fraction.is_nan()
-            || upstroke_fraction >= t.max_upstroke_fraction
-            || rise.is_nan()
-            || rise < min_rise)
-    {
+    if reversed {
         flags |= Flags::REVERSED;
+    }
+    let min_beat_skew = match kind {
+        SignalKind::Ppg => t.min_beat_skewness_ppg,
+        SignalKind::Apw => t.min_beat_skewness_apw,
+        SignalKind::Bcg => f32::NEG_INFINITY,
+    };
+    if beat_skewness.is_nan() || beat_skewness < min_beat_skew {
+        flags |= Flags::SKEWED;
     }
     // Harmonic k + 2 (k ≥ 1) the strongest, stronger than fundamental and second. A
     // strong second alone is a double-humped pulse or the period read twice too long.
-    let h = &f.harmonic_ratio;
+    let h = &ratio;
     let second = h[0];
     if kind != SignalKind::Bcg
         && h[1..]
@@ -207,13 +280,17 @@ pub fn assess(kind: SignalKind, window: &[f32], t: &Thresholds) -> Quality {
         flags |= Flags::SEVERAL_BEATS;
     }
     Quality {
-        hr_bpm: f.hr_bpm,
+        hr_bpm,
         periodicity: f.periodicity,
         snr_db,
         kurtosis,
         upstroke_fraction,
         max_harmonic_ratio,
         rise_skewness: rise,
+        skewness: skew,
+        beat_rise_skewness,
+        beat_skewness,
+        roughness,
         flags: Flags(flags),
     }
 }
@@ -229,28 +306,58 @@ pub const RISE_LAG: usize = 4;
 /// time-reversed; any affine scaling with a positive gain leaves it unchanged. NaN
 /// for a flat or too short window.
 pub fn rise_skewness(w: &[f32], lag: usize) -> f32 {
-    let n = w.len().saturating_sub(lag);
-    if n == 0 || lag == 0 {
+    if lag == 0 {
         return f32::NAN;
     }
-    let d = |i: usize| match (w.get(i + lag), w.get(i)) {
-        (Some(a), Some(b)) => a - b,
-        _ => 0.0,
-    };
-    let mean = (0..n).map(d).sum::<f32>() / n as f32;
-    let (mut m2, mut m3) = (0.0f32, 0.0f32);
-    for i in 0..n {
-        let x = d(i) - mean;
-        let x2 = x * x;
-        m2 += x2;
-        m3 += x2 * x;
+    let lagged = w.get(lag..).unwrap_or(&[]);
+    moments(lagged.iter().zip(w).map(|(a, b)| a - b)).0
+}
+
+/// Skewness of the bin-to-bin differences of a folded mean beat, round the cycle
+/// (the last bin to the first included): positive for a beat that rises faster than
+/// it falls; an inversion or a time reversal changes its sign.
+pub fn beat_rise_skewness(beat: &[f32]) -> f32 {
+    let next = beat.iter().cycle().skip(1);
+    moments(next.zip(beat).map(|(a, b)| a - b)).0
+}
+
+/// Skewness of the samples themselves: positive for a PPG (narrow systolic peaks
+/// above a broad diastolic floor), negative for a BCG's deep I and K troughs beside
+/// its J; an inversion changes its sign, a time reversal does not, and any affine
+/// scaling with a positive gain leaves it unchanged. NaN for a flat or empty window.
+pub fn skewness(w: &[f32]) -> f32 {
+    moments(w.iter().copied()).0
+}
+
+/// Skewness `m3 / m2^1.5`, excess kurtosis `m4 / m2² − 3` and variance `m2` of the
+/// values `x` (two passes over the cloned iterator, no allocation; skewness and
+/// kurtosis NaN for none or all equal). Not inlined, so that its three uses cost one
+/// body each in the wearable's flash.
+#[inline(never)]
+fn moments(x: impl Iterator<Item = f32> + Clone) -> (f32, f32, f32) {
+    let (mut n, mut sum) = (0u32, 0.0f32);
+    for v in x.clone() {
+        n += 1;
+        sum += v;
     }
-    m2 /= n as f32;
-    m3 /= n as f32;
+    if n == 0 {
+        return (f32::NAN, f32::NAN, f32::NAN);
+    }
+    let mean = sum / n as f32;
+    let (mut m2, mut m3, mut m4) = (0.0f32, 0.0f32, 0.0f32);
+    for v in x {
+        let d = v - mean;
+        let d2 = d * d;
+        m2 += d2;
+        m3 += d2 * d;
+        m4 += d2 * d2;
+    }
+    let inv = 1.0 / n as f32;
+    let (m2, m3, m4) = (m2 * inv, m3 * inv, m4 * inv);
     if m2 > 0.0 {
-        m3 / (m2 * libm::sqrtf(m2))
+        (m3 / (m2 * libm::sqrtf(m2)), m4 / (m2 * m2) - 3.0, m2)
     } else {
-        f32::NAN
+        (f32::NAN, f32::NAN, m2)
     }
 }
 
@@ -273,25 +380,7 @@ pub fn agreement(qualities: &[Quality], t: &Thresholds) -> bool {
 
 /// Excess kurtosis `m4 / m2² − 3` (0 for a Gaussian, −1.5 for a sine; NaN if flat).
 pub fn excess_kurtosis(w: &[f32]) -> f32 {
-    let n = w.len() as f32;
-    if w.is_empty() {
-        return f32::NAN;
-    }
-    let mean = w.iter().sum::<f32>() / n;
-    let (mut m2, mut m4) = (0.0f32, 0.0f32);
-    for &v in w {
-        let d = v - mean;
-        let d2 = d * d;
-        m2 += d2;
-        m4 += d2 * d2;
-    }
-    m2 /= n;
-    m4 /= n;
-    if m2 > 0.0 {
-        m4 / (m2 * m2) - 3.0
-    } else {
-        f32::NAN
-    }
+    moments(w.iter().copied()).1
 }
 
 #[cfg(test)]
@@ -359,8 +448,17 @@ mod tests {
             let q = assess(SignalKind::Ppg, &x, &T);
             assert!(q.flags.has(Flags::REVERSED), "{name}: {q:?}");
         }
-        // The BCG is bipolar: no such rule.
-        assert!(!assess(SignalKind::Bcg, &inv, &T).flags.has(Flags::REVERSED));
+        // The BCG's rule reads the rise, not the upstroke: a pulse-like BCG passes,
+        // inverted or time-reversed it does not.
+        assert!(!assess(SignalKind::Bcg, &w, &T).flags.has(Flags::REVERSED));
+        for x in [inv, rev] {
+            assert!(assess(SignalKind::Bcg, &x, &T).flags.has(Flags::REVERSED));
+        }
+        // Inverted, a PPG's or APW's mean beat skews the wrong way.
+        for kind in [SignalKind::Ppg, SignalKind::Apw] {
+            assert!(!assess(kind, &w, &T).flags.has(Flags::SKEWED));
+            assert!(assess(kind, &inv, &T).flags.has(Flags::SKEWED), "{kind:?}");
+        }
     }
 
     #[test]
@@ -409,6 +507,10 @@ mod tests {
             upstroke_fraction: 0.2,
             max_harmonic_ratio: 0.3,
             rise_skewness: 1.0,
+            skewness: 0.5,
+            beat_rise_skewness: 1.0,
+            beat_skewness: 0.5,
+            roughness: 0.1,
             flags: Flags::default(),
         };
         assert!(agreement(&[q(70.0), q(74.0), q(72.0)], &T));

@@ -155,7 +155,7 @@ impl QemuRunner {
     }
 }
 
-/// Builds the firmware's QEMU board binaries once per test process (release, in
+/// Builds the firmware's QEMU board binaries once per test process (profile `firmware`, in
 /// `target/qemu` so the outer `cargo test` keeps its own build directory) and returns
 /// the directory holding the ELF files.
 pub fn board_binaries() -> Result<&'static Path> {
@@ -166,7 +166,7 @@ pub fn board_binaries() -> Result<&'static Path> {
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// Builds the nRF52840 board binary once per test process (release, in
+/// Builds the nRF52840 board binary once per test process (profile `firmware`, in
 /// `target/nrf52840`) and returns the path of its ELF file (for the flash budget:
 /// it is the wearable's image).
 pub fn nrf52840_binary() -> Result<&'static Path> {
@@ -193,7 +193,8 @@ fn build_firmware(dir: &str, feature: &str, which: &[&str]) -> Result<PathBuf> {
         .current_dir(&root)
         .args([
             "build",
-            "--release",
+            "--profile",
+            "firmware",
             "-p",
             "cardiotwin-firmware",
             "--features",
@@ -216,7 +217,7 @@ fn build_firmware(dir: &str, feature: &str, which: &[&str]) -> Result<PathBuf> {
             String::from_utf8_lossy(&out.stderr)
         );
     }
-    Ok(target_dir.join(TARGET).join("release"))
+    Ok(target_dir.join(TARGET).join("firmware"))
 }
 
 /// Flash and RAM use of an ELF from `arm-none-eabi-size` (Berkeley format):

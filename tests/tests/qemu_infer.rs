@@ -61,6 +61,34 @@ fn qemu_posterior_samples_are_bit_identical_to_the_host_library() {
         }
         None => assert!(j["guard"].is_null()),
     }
+    // The signal-quality checks and the verdict are the host's too (the board prints
+    // 4 decimals).
+    let mut verdict = cardiotwin_firmware::verdict::Verdict::new();
+    for (i, (&kind, w)) in model.signals().iter().zip(&windows).enumerate() {
+        let q = verdict.check_window(i, kind, w).unwrap();
+        let b = &j["quality"][i];
+        assert_eq!(b["signal"], kind.name());
+        assert_eq!(
+            b["flags"].as_u64(),
+            Some(u64::from(q.flags.0)),
+            "{} flags",
+            kind.name()
+        );
+        for (key, x) in [("hr_bpm", q.hr_bpm), ("periodicity", q.periodicity)] {
+            let board = b[key].as_f64().unwrap();
+            assert!(
+                (board - f64::from(x)).abs() <= 1e-4,
+                "{} {key}: {board} on the board, {x} on the host",
+                kind.name()
+            );
+        }
+    }
+    let threshold = model.guard().map(|g| g.threshold);
+    verdict.set_guard(model.context_distance(&s).unwrap(), threshold);
+    assert_eq!(j["hr_agreement"].as_bool(), Some(verdict.hr_agreement()));
+    let expected = if verdict.suspect() { "suspect" } else { "ok" };
+    assert_eq!(j["verdict"], expected, "verdict");
+    println!("qemu-infer verdict: {expected}, quality {}", j["quality"]);
     let digest = format!("{:016x}", demo_infer::digest(&th, &lq));
     assert_eq!(
         j["digest"],
@@ -93,11 +121,12 @@ const RAM_BUDGET: u64 = 64 * 1024;
 const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, all three budgets met and held at the budget. Measured on
 /// models/device.ctm (format v4: conditioning, bounds, guard; trained through the
-/// measurement model) and the demo record at the prior's centre: nRF52840 image
-/// 261,296 B, RAM 49,168 B static + 6,808 B stack = 55,976 B, 19,407,080 instructions
-/// (preprocess 3.16 M, CNN and guard 6.64 M, flow 9.01 M for 256 draws, all inside the
-/// bounds, summaries 0.59 M). Before format 4 (v3 model, synthetic demo record):
-/// 253,716 B, 55,664 B, 19,018,320.
+/// measurement model) and the int8 demo record at the prior's centre, with the
+/// signal-quality checks on the board (profile `firmware`): nRF52840 image 260,104 B,
+/// RAM 49,168 B static + 8,096 B stack = 57,264 B, 19,707,840 instructions (preprocess
+/// 3.00 M, quality 0.72 M, CNN and guard 6.61 M, flow 9.00 M for 256 draws, all inside
+/// the bounds, summaries 0.38 M). Before the checks (profile `release`, int16 record):
+/// 261,296 B, 55,976 B, 19,407,080; before format 4: 253,716 B, 55,664 B, 19,018,320.
 const FLASH_HELD: u64 = FLASH_BUDGET;
 const RAM_HELD: u64 = RAM_BUDGET;
 const INSTRUCTIONS_HELD: u64 = INSTRUCTION_BUDGET;
@@ -121,12 +150,13 @@ fn qemu_infer_budget_report() {
     println!(
         "qemu-infer budget: flash (nRF52840 image) {flash} B (≤ {FLASH_BUDGET} {}; QEMU image {qemu_flash} B), \
          static RAM + peak stack {ram} B = {} + {stack} (≤ {RAM_BUDGET} {}; nRF static {}), \
-         guest instructions: preprocess {} cnn {} flow {} summaries {} total {total} (≤ {INSTRUCTION_BUDGET} {}); load {}",
+         guest instructions: preprocess {} quality {} cnn {} flow {} summaries {} total {total} (≤ {INSTRUCTION_BUDGET} {}); load {}",
         met(flash <= FLASH_BUDGET),
         data + bss,
         met(ram <= RAM_BUDGET),
         nd + nb,
         ins["preprocess"],
+        ins["quality"],
         ins["cnn"],
         ins["flow"],
         ins["summaries"],

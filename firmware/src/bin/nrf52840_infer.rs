@@ -5,6 +5,7 @@
 #![no_main]
 
 use cardiotwin_firmware::demo_infer::{self, MAX_DIM, SAMPLES, SEED};
+use cardiotwin_firmware::verdict::Verdict;
 use cardiotwin_firmware::{Model, Scratch, Summary, demo, load_into, summarize};
 use core::mem::MaybeUninit;
 use cortex_m::peripheral::DWT;
@@ -19,7 +20,7 @@ static mut SCRATCH: Scratch = Scratch::new();
 static mut MODEL_SLOT: MaybeUninit<Model<'static>> = MaybeUninit::uninit();
 
 /// What the run left for the debugger: status (0 running, 1 ok, 2 error), cycles,
-/// parity digest, summaries.
+/// parity digest, the out-of-distribution verdict, summaries.
 #[repr(C)]
 pub struct Result {
     /// 0 running, 1 done, 2 failed.
@@ -28,6 +29,13 @@ pub struct Result {
     pub cycles: u32,
     /// Parity digest of the samples (as `qemu-infer` prints it).
     pub digest: u64,
+    /// 1 when the verdict is suspect (a signal-quality check, the heart-rate agreement
+    /// or the embedding guard fired), else 0.
+    pub suspect: u32,
+    /// Each input's failed signal-quality checks (`quality::Flags`, model order).
+    pub quality_flags: [u8; 4],
+    /// The embedding guard's distance (NaN: the model has no guard).
+    pub guard_distance: f32,
     /// Per-biomarker summaries.
     pub summaries: [Summary; MAX_DIM],
 }
@@ -37,6 +45,9 @@ static mut RESULT: Result = Result {
     status: 0,
     cycles: 0,
     digest: 0,
+    suspect: 0,
+    quality_flags: [0; 4],
+    guard_distance: f32::NAN,
     summaries: [Summary {
         mean: 0.0,
         median: 0.0,
@@ -53,6 +64,7 @@ fn run(result: &mut Result) -> Option<()> {
     let slot = unsafe { (&raw mut MODEL_SLOT).as_mut()? };
     let model = load_into(MODEL, slot).ok()?;
     let d = model.dim();
+    let mut verdict = Verdict::new();
     for (i, &kind) in model.signals().iter().enumerate() {
         let stream = scratch.stream();
         stream
@@ -73,9 +85,15 @@ fn run(result: &mut Result) -> Option<()> {
         if !done {
             return None;
         }
+        let q = verdict.check_window(i, kind, stream.window()?)?;
+        *result.quality_flags.get_mut(i)? = q.flags.0;
         model.embed_stream(i, scratch).ok()?;
     }
     model.finish_embed(scratch).ok()?;
+    let distance = model.context_distance(scratch).ok()?;
+    verdict.set_guard(distance, model.guard().map(|g| g.threshold));
+    result.guard_distance = distance.unwrap_or(f32::NAN);
+    result.suspect = u32::from(verdict.suspect());
     let (th, log_q) = model.sample_in_scratch(SAMPLES, SEED, scratch).ok()?;
     let sums = summarize(th, log_q, SAMPLES, d).ok()?;
     for (dst, s) in result.summaries.iter_mut().zip(sums.iter()) {

@@ -8,6 +8,7 @@
 
 use cardiotwin_firmware::board::{self, InstructionCounter};
 use cardiotwin_firmware::demo_infer::{self, MAX_DIM, SAMPLES, SEED};
+use cardiotwin_firmware::verdict::Verdict;
 use cardiotwin_firmware::{InferError, Model, Scratch, demo, load_into, summarize};
 use cardiotwin_shared::PreprocessError;
 use core::mem::MaybeUninit;
@@ -26,12 +27,14 @@ static mut MODEL_SLOT: MaybeUninit<Model<'static>> = MaybeUninit::uninit();
 enum Failure {
     Pre(PreprocessError),
     Infer(InferError),
+    Missing(&'static str),
 }
 
 fn fail(what: &str, e: Failure) -> ! {
     match e {
         Failure::Pre(e) => hprintln!("{{\"error\":\"{}: {}\"}}", what, e),
         Failure::Infer(e) => hprintln!("{{\"error\":\"{}: {}\"}}", what, e),
+        Failure::Missing(e) => hprintln!("{{\"error\":\"{}: {}\"}}", what, e),
     }
     board::exit(false)
 }
@@ -77,7 +80,8 @@ fn main() -> ! {
         );
         board::exit(false)
     }
-    let (mut i_pre, mut i_cnn, mut saturated) = (0u64, 0u64, 0u32);
+    let (mut i_pre, mut i_cnn, mut i_quality, mut saturated) = (0u64, 0u64, 0u64, 0u32);
+    let mut verdict = Verdict::new();
     for (i, &kind) in model.signals().iter().enumerate() {
         let (cfg, cond) = (model.signal_config(i), model.conditioning(i));
         let (r, n) = counter.measure(|| -> Result<(), PreprocessError> {
@@ -96,6 +100,15 @@ fn main() -> ! {
         i_pre += n;
         if let Err(e) = r {
             fail(kind.name(), Failure::Pre(e));
+        }
+        // The window's signal quality, before the CNN takes the arena over.
+        let (q, n) = counter.measure(|| {
+            let w = scratch.stream().window();
+            w.and_then(|w| verdict.check_window(i, kind, w))
+        });
+        i_quality += n;
+        if q.is_none() {
+            fail(kind.name(), Failure::Missing("no finished window to check"));
         }
         let (r, n) = counter.measure(|| model.embed_stream(i, scratch));
         i_cnn += n;
@@ -118,6 +131,7 @@ fn main() -> ! {
         Ok(d) => d,
         Err(e) => fail("guard", Failure::Infer(e)),
     };
+    verdict.set_guard(distance, model.guard().map(|g| g.threshold));
     peaks[2] = peaks[2].max(board::stack_peak_bytes());
     board::repaint_stack();
     let (r, i_flow) = counter.measure(|| model.sample_in_scratch(SAMPLES, SEED, scratch));
@@ -168,6 +182,36 @@ fn main() -> ! {
         }
         _ => hprint!("\"guard\":null,"),
     }
+    hprint!("\"quality\":[");
+    for (i, &kind) in model.signals().iter().enumerate() {
+        let Some(q) = verdict.quality(i) else {
+            continue;
+        };
+        hprint!(
+            "{}{{\"signal\":\"{}\",\"flags\":{}",
+            if i == 0 { "" } else { "," },
+            kind.name(),
+            q.flags.0
+        );
+        for (key, x) in [
+            ("hr_bpm", q.hr_bpm),
+            ("periodicity", q.periodicity),
+            ("snr_db", q.snr_db),
+        ] {
+            match demo_infer::fixed4(x) {
+                Some((neg, i, f)) => {
+                    hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f)
+                }
+                None => hprint!(",\"{}\":null", key),
+            }
+        }
+        hprint!("{}", "}");
+    }
+    hprint!(
+        "],\"hr_agreement\":{},\"verdict\":\"{}\",",
+        verdict.hr_agreement(),
+        if verdict.suspect() { "suspect" } else { "ok" }
+    );
     hprint!("\"summaries\":[");
     for (j, s) in sums.iter().enumerate() {
         let (name, unit) = model.biomarker(j);
@@ -193,11 +237,12 @@ fn main() -> ! {
         }
         hprint!("{}", "}");
     }
-    let total = i_pre + i_cnn + i_flow + i_sum;
+    let total = i_pre + i_quality + i_cnn + i_flow + i_sum;
     hprintln!(
-        "],\"instructions\":{{\"load\":{},\"preprocess\":{},\"cnn\":{},\"flow\":{},\"summaries\":{},\"total\":{}}},\"stack_peak_bytes\":{},\"stack_peak_by_stage\":{{\"start\":{},\"load\":{},\"embed\":{},\"flow\":{},\"summaries\":{}}},\"stack_reserved_bytes\":{}}}",
+        "],\"instructions\":{{\"load\":{},\"preprocess\":{},\"quality\":{},\"cnn\":{},\"flow\":{},\"summaries\":{},\"total\":{}}},\"stack_peak_bytes\":{},\"stack_peak_by_stage\":{{\"start\":{},\"load\":{},\"embed\":{},\"flow\":{},\"summaries\":{}}},\"stack_reserved_bytes\":{}}}",
         i_load,
         i_pre,
+        i_quality,
         i_cnn,
         i_flow,
         i_sum,

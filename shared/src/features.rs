@@ -165,14 +165,7 @@ fn acf_at(y: &[f32], var: f32, lag: usize) -> f32 {
 fn refine_peak(yc: &[f32], var: f32, centre: usize) -> (f32, f32) {
     let lo = centre.saturating_sub(REFINE).max(LAG_LO);
     let hi = (centre + REFINE).min(LAG_HI);
-    let (mut best, mut best_v) = (lo, f32::NEG_INFINITY);
-    for lag in lo..=hi {
-        let v = acf_at(yc, var, lag);
-        if v > best_v {
-            best = lag;
-            best_v = v;
-        }
-    }
+    let (mut best, mut best_v) = argmax(lo..=hi, |lag| acf_at(yc, var, lag));
     // A winner at the edge of the refined range: follow the slope.
     let mut steps = 0;
     while steps < REFINE && (best == lo && best > LAG_LO || best == hi && best < LAG_HI) {
@@ -203,15 +196,20 @@ fn refine_peak(yc: &[f32], var: f32, centre: usize) -> (f32, f32) {
 fn coarse_peak(dec: &[f32], var: f32, lo: usize, hi: usize) -> usize {
     let first = lo.max(LAG_LO).div_ceil(DECIMATE);
     let last = hi.min(LAG_HI) / DECIMATE;
-    let (mut best, mut best_v) = (first, f32::NEG_INFINITY);
-    for l in first..=last {
-        let v = acf_at(dec, var, l);
-        if v > best_v {
-            best = l;
-            best_v = v;
+    argmax(first..=last, |l| acf_at(dec, var, l)).0 * DECIMATE
+}
+
+/// The first `k` in `ks` where `f` is largest, and that value (the range's start and
+/// −∞ when `f` is NaN throughout).
+fn argmax(ks: core::ops::RangeInclusive<usize>, f: impl Fn(usize) -> f32) -> (usize, f32) {
+    let mut best = (*ks.start(), f32::NEG_INFINITY);
+    for k in ks {
+        let v = f(k);
+        if v > best.1 {
+            best = (k, v);
         }
     }
-    best * DECIMATE
+    best
 }
 
 /// Sine and cosine of `x` for |x| ≤ π (Taylor series to x¹⁵ after halving the argument

@@ -122,8 +122,8 @@ const INSTRUCTION_BUDGET: u64 = 20_000_000;
 /// Held limits, all three budgets met and held at the budget. Measured on
 /// models/device.ctm (format v4: conditioning, bounds, guard; trained through the
 /// measurement model) and the int8 demo record at the prior's centre, with the
-/// signal-quality checks on the board (profile `firmware`): nRF52840 image 260,104 B,
-/// RAM 49,168 B static + 8,096 B stack = 57,264 B, 19,707,840 instructions (preprocess
+/// signal-quality checks on the board (profile `firmware`): nRF52840 image 260,112 B,
+/// RAM 49,168 B static + 8,096 B stack = 57,264 B, 19,708,000 instructions (preprocess
 /// 3.00 M, quality 0.72 M, CNN and guard 6.61 M, flow 9.00 M for 256 draws, all inside
 /// the bounds, summaries 0.38 M). Before the checks (profile `release`, int16 record):
 /// 261,296 B, 55,976 B, 19,407,080; before format 4: 253,716 B, 55,664 B, 19,018,320.

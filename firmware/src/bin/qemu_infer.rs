@@ -30,6 +30,14 @@ enum Failure {
     Missing(&'static str),
 }
 
+/// Prints `,"key":value` with four decimals (`null` when not finite).
+fn print_field(key: &str, v: f32) {
+    match demo_infer::fixed4(v) {
+        Some((neg, i, f)) => hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f),
+        None => hprint!(",\"{}\":null", key),
+    }
+}
+
 fn fail(what: &str, e: Failure) -> ! {
     match e {
         Failure::Pre(e) => hprintln!("{{\"error\":\"{}: {}\"}}", what, e),
@@ -171,12 +179,7 @@ fn main() -> ! {
         (Some(v), Some(g)) => {
             hprint!("\"guard\":{{\"outside\":{}", v > g.threshold);
             for (key, x) in [("distance", v), ("threshold", g.threshold)] {
-                match demo_infer::fixed4(x) {
-                    Some((neg, i, f)) => {
-                        hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f)
-                    }
-                    None => hprint!(",\"{}\":null", key),
-                }
+                print_field(key, x);
             }
             hprint!("{}", "},");
         }
@@ -198,12 +201,7 @@ fn main() -> ! {
             ("periodicity", q.periodicity),
             ("snr_db", q.snr_db),
         ] {
-            match demo_infer::fixed4(x) {
-                Some((neg, i, f)) => {
-                    hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f)
-                }
-                None => hprint!(",\"{}\":null", key),
-            }
+            print_field(key, x);
         }
         hprint!("{}", "}");
     }
@@ -228,12 +226,7 @@ fn main() -> ! {
             ("q95", s.q95),
             ("mode", s.mode),
         ] {
-            match demo_infer::fixed4(v) {
-                Some((neg, i, f)) => {
-                    hprint!(",\"{}\":{}{}.{:04}", key, if neg { "-" } else { "" }, i, f)
-                }
-                None => hprint!(",\"{}\":null", key),
-            }
+            print_field(key, v);
         }
         hprint!("{}", "}");
     }

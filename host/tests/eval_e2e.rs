@@ -336,8 +336,8 @@ fn reproduce_runs_and_reuses_stages() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `paper`'s models are too large for the wearable: a `device`-config model is trained
-/// beside them (stage `train-device`) and that one is exported.
+/// `--config paper`'s models are too large for the wearable: a `device`-config model is
+/// trained beside them (stage `train-device`) and that one is exported.
 #[test]
 fn reproduce_paper_exports_a_separately_trained_device_model() {
     let dir = tmp("reproduce-paper");
@@ -346,6 +346,8 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     let text = run(&[
         "reproduce",
         "--preset",
+        "paper",
+        "--config",
         "paper",
         "--sim",
         "toy",

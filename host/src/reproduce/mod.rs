@@ -27,7 +27,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
-//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `paper` config, ≤ 5000 epochs, early stopping | 3 | 1000 |
+//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `device` config as `quick`, ≤ 60 epochs (the 2.5-hour budget on 2 cores); `--config paper` for the paper's network | 1 | 1000 |
 //!
 //! Since the `device` configuration trains through the measurement model (format 4),
 //! `quick` took 1,446 s on 2 cores shared with other work: dataset 400 s, training
@@ -46,8 +46,12 @@
 //! machine's; the simulator's dataset is 12 % faster. (The
 //! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
 //! dataset, for the same accuracy.)
-//! `paper`: 10,000 `fast` simulations (≈ 0.54 s each per core on version 3) and up to 5000 epochs
-//! × 21 models: days on 2 cores; meant for a bigger machine (`--jobs`).
+//! `paper`: 10,000 `fast` simulations (≈ 0.54 s each per core on version 3: ~45 min on
+//! 2 cores) and 7 `device`-size models of ≤ 60 epochs at 8,000 training records (~75
+//! min of two-core training, scaled from `quick`'s epochs; `docs/notes/paper-scale-plan.md`),
+//! then 1000 draws on each of the 1000 test cases and the export (fidelity at 300
+//! draws). With `--config paper --seeds 3` (the paper's network, ≤ 5000 epochs × 21
+//! models) it is days on 2 cores: a bigger machine's job (`--jobs`).
 //!
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on
 //! its own single-thread pool; sampling uses burn's CPU backend threads.
@@ -100,6 +104,11 @@ pub struct ReproduceArgs {
     /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
     #[arg(long)]
     pub sim: Option<String>,
+    /// Override: training configuration (`device`, `paper`, `quick` or a TOML file).
+    /// Any but `device` trains the exported model separately (stage `train-device`):
+    /// only the `device` size fits the wearable.
+    #[arg(long)]
+    pub config: Option<String>,
     /// Override: combinations (`all` or a list such as `ppg,ppg+apw+bcg`).
     #[arg(long, default_value = "all")]
     pub combos: String,
@@ -163,11 +172,11 @@ impl Plan {
                 sim: "fast".into(),
                 n: 10_000,
                 prior_seed: 0,
-                config: "paper".into(),
-                export_from_run: false,
-                max_epochs: None,
+                config: "device".into(),
+                export_from_run: true,
+                max_epochs: Some(PAPER_EPOCHS),
                 device_epochs: None,
-                seeds: 3,
+                seeds: 1,
                 samples: 1000,
                 combos: "all".into(),
             },
@@ -204,6 +213,15 @@ impl Plan {
         }
         if let Some(s) = &args.sim {
             p.sim = s.clone();
+        }
+        if let Some(c) = &args.config {
+            p.config = c.clone();
+            // Only the `device` size fits the wearable: any other configuration's
+            // run is evaluated, and a `device` model is trained beside it for export.
+            p.export_from_run = c == "device";
+            if !p.export_from_run {
+                p.device_epochs = None;
+            }
         }
         p.combos = args.combos.clone();
         if p.seeds == 0 {
@@ -252,6 +270,9 @@ impl Plan {
         }
         if self.preset == "quick" {
             v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (100 for the exported ppg+apw+bcg model; batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly over the epochs to a floor of 0.05 — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal; these settings were chosen on the validation split, not on this test set), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
+        }
+        if self.preset == "paper" && self.config == "device" {
+            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), trained through the measurement model with the APW's level in the context and amplitude-normalised PPG and BCG, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is the evaluated ppg+apw+bcg one.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
         }
         if self.sim != "paper" {
             v.push(format!(
@@ -404,6 +425,10 @@ const DEVICE_COMBO: &str = "ppg+apw+bcg";
 /// `quick`'s epoch cap for [`DEVICE_COMBO`] (the other combinations get 40).
 const DEVICE_EPOCHS_QUICK: usize = 100;
 
+/// `paper`'s epoch cap for every combination: what fits the 2.5-hour budget on 2 cores
+/// beside the dataset (see the module docs and `docs/notes/paper-scale-plan.md`).
+const PAPER_EPOCHS: usize = 60;
+
 /// Trains the `device`-config model of [`DEVICE_COMBO`] beside a run whose own
 /// configuration is too large for the wearable (same dataset, split, epoch cap and first
 /// seed as the run's models).
@@ -480,7 +505,9 @@ fn export_stage(
         // little Monte-Carlo noise at 300 draws; the mode's ΔR² is in fact noisier at
         // 1000 draws, where the highest-density draw reaches into density spikes (on the
         // `quick` model: LV Ees ΔR² −0.0008 ± 0.0003 at 300, −0.0054 ± 0.0042 at 1000).
-        let fidelity_samples = plan.samples;
+        // Capped at 300: at `paper`'s 1000 draws × 1000 test cases the check would take
+        // longer than the training of a combination.
+        let fidelity_samples = plan.samples.min(FIDELITY_SAMPLES_MAX);
         let opts = ExportOptions {
             run: run.to_path_buf(),
             combo,
@@ -525,6 +552,9 @@ fn export_stage(
     };
     Ok((st, card))
 }
+
+/// Most draws per test case in the export's float-vs-quantised check.
+const FIDELITY_SAMPLES_MAX: usize = 300;
 
 /// Runs `cardiotwin reproduce`.
 pub fn run(args: &ReproduceArgs) -> Result<()> {
@@ -691,4 +721,47 @@ fn append_export_section(report: &Path, card: &ModelCard) -> Result<()> {
     );
     f.write_all(text.as_bytes())
         .with_context(|| format!("cannot write {}", report.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: ReproduceArgs,
+    }
+
+    fn plan(argv: &[&str]) -> Result<Plan> {
+        let cli = Cli::try_parse_from(std::iter::once("reproduce").chain(argv.iter().copied()))?;
+        Plan::of(&cli.args)
+    }
+
+    #[test]
+    fn the_paper_preset_trains_the_wearables_size_and_exports_it() -> Result<()> {
+        let p = plan(&["--preset", "paper"])?;
+        assert_eq!(
+            (p.sim.as_str(), p.n, p.config.as_str()),
+            ("fast", 10_000, "device")
+        );
+        assert!(p.export_from_run);
+        assert_eq!(
+            (p.max_epochs, p.seeds, p.samples),
+            (Some(PAPER_EPOCHS), 1, 1000)
+        );
+        // The paper's network does not fit the wearable: a device model beside it.
+        let p = plan(&["--preset", "paper", "--config", "paper", "--seeds", "3"])?;
+        assert!(!p.export_from_run && p.device_epochs.is_none() && p.seeds == 3);
+        // `quick` keeps its longer cap for the exported combination.
+        let q = plan(&["--preset", "quick"])?;
+        assert_eq!(q.device_epochs, Some(DEVICE_EPOCHS_QUICK));
+        assert!(
+            plan(&["--preset", "quick", "--config", "quick"])?
+                .device_epochs
+                .is_none()
+        );
+        Ok(())
+    }
 }

@@ -36,6 +36,10 @@ enum Command {
     /// upstroke, harmonics) over a run's own windows and split, beside the posterior's
     /// R²: is a weak cell the signal's information or the estimator?
     Baseline(cardiotwin::eval::cli::BaselineArgs),
+    /// Another toolkit's estimator (sbi) on one model's exact windows, split and test
+    /// cases: export them, then score its draws beside ours.
+    #[command(subcommand)]
+    Peer(cardiotwin::eval::cli::PeerCommand),
     /// R² and MACE per biomarker against the number of training simulations (nested
     /// subsets, one fixed test set): one resumable run per size, a table and a figure.
     #[command(name = "learning-curve")]
@@ -86,6 +90,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => cardiotwin::npe::cli::run(&args),
         Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),
         Command::Baseline(args) => cardiotwin::eval::cli::run_baseline(&args),
+        Command::Peer(cmd) => cardiotwin::eval::cli::run_peer(&cmd),
         Command::LearningCurve(args) => cardiotwin::eval::cli::run_learning_curve(&args),
         Command::SensorSweep(args) => cardiotwin::eval::cli::run_sensor_sweep(&args),
         Command::Quality(args) => cardiotwin::quality_cmd::run(&args),

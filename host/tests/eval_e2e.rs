@@ -447,3 +447,112 @@ fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
     assert_eq!(again, curve);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `peer windows` writes a model's inputs per split; `peer evaluate` scores another
+/// estimator's draws with the crate's metrics: an oracle's (the truth, jittered) come
+/// out at R² ≈ 1, a prior's (other cases' truths, never the case's own) near or below 0.
+#[test]
+fn peer_windows_and_evaluate_score_another_estimators_draws() {
+    use cardiotwin::dataset::npy::{self, Dtype};
+    let dir = tmp("peer");
+    let (ds, runp, win) = (dir.join("ds"), dir.join("run"), dir.join("win"));
+    let s = |p: &Path| p.display().to_string();
+    toy_dataset(&ds, 200, 3);
+    run(&[
+        "train",
+        "--dataset",
+        &s(&ds),
+        "--combos",
+        "ppg+apw+bcg",
+        "--config",
+        "device",
+        "--max-epochs",
+        "1",
+        "--out",
+        &s(&runp),
+        "--quiet",
+    ]);
+    run(&[
+        "peer",
+        "windows",
+        "--run",
+        &s(&runp),
+        "--combo",
+        "ppg+apw+bcg",
+        "--train-draws",
+        "2",
+        "--out",
+        &s(&win),
+    ]);
+    let meta = read_json(&win.join("meta.json"));
+    let split = read_json(&runp.join("split.json"));
+    let n_train = split["train"].as_array().unwrap().len();
+    assert_eq!(
+        meta["index"]["train"].as_array().unwrap().len(),
+        2 * n_train
+    );
+    assert_eq!(meta["signals"], serde_json::json!(["ppg", "apw", "bcg"]));
+    let read = |name: &str| {
+        let mut f = std::fs::File::open(win.join(name)).unwrap();
+        npy::read(&mut f).unwrap()
+    };
+    let x = read("test_x.npy");
+    let theta = read("test_theta.npy");
+    let (n, d) = (theta.shape[0], theta.shape[1]);
+    assert_eq!(x.shape, vec![n, 3, 1024]);
+    assert_eq!(meta["index"]["test"].as_array().unwrap().len(), n);
+    let truth = theta.to_f64();
+    let draws = 20;
+    let write = |name: &str, shape: &[usize], v: &[f64]| {
+        let mut buf = Vec::new();
+        npy::write(&mut buf, Dtype::F64, shape, &npy::f64_bytes(v)).unwrap();
+        std::fs::write(win.join(name), buf).unwrap();
+    };
+    let score = |samples: Vec<f64>| -> serde_json::Value {
+        write("samples.npy", &[n, draws, d], &samples);
+        write("log_prob.npy", &[n, draws], &vec![0.0; n * draws]);
+        let out = run(&["peer", "evaluate", "--windows", &s(&win), "--json"]);
+        serde_json::from_str::<serde_json::Value>(&out).expect("--json")["peer"].clone()
+    };
+    let oracle: Vec<f64> = (0..n)
+        .flat_map(|i| (0..draws).flat_map(move |k| (0..d).map(move |j| (i, k, j))))
+        .map(|(i, k, j)| truth[i * d + j] * (1.0 + 1e-6 * k as f64))
+        .collect();
+    let prior: Vec<f64> = (0..n)
+        .flat_map(|i| (0..draws).flat_map(move |k| (0..d).map(move |j| (i, k, j))))
+        .map(|(i, k, j)| truth[((i + 1 + k % (n - 1)) % n) * d + j])
+        .collect();
+    let (good, bad) = (score(oracle), score(prior));
+    let r2 = |m: &serde_json::Value| -> Vec<f64> {
+        m["r2"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|v| v.as_f64())
+            .collect()
+    };
+    assert!(!r2(&good).is_empty());
+    assert!(
+        r2(&good).iter().all(|v| *v > 0.99),
+        "oracle: {:?}",
+        r2(&good)
+    );
+    assert!(r2(&bad).iter().all(|v| *v < 0.3), "prior: {:?}", r2(&bad));
+    // A file of the wrong shape is named.
+    write(
+        "samples.npy",
+        &[n, draws, d + 1],
+        &vec![0.0; n * draws * (d + 1)],
+    );
+    let o = Command::new(bin())
+        .args(["peer", "evaluate", "--windows", &s(&win)])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("expected"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

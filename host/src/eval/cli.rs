@@ -326,3 +326,155 @@ pub fn run_sensor_sweep(args: &SensorSweepArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// `cardiotwin peer`: another toolkit's estimator on one model's windows.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum PeerCommand {
+    /// Write a trained model's inputs for its run's train, validation and test records
+    /// as `.npy` (windows, context scalars, biomarkers) with `meta.json`.
+    Windows(PeerWindowsArgs),
+    /// Score a peer's posterior draws on those test records with this crate's metrics,
+    /// beside the model's own evaluation.
+    Evaluate(PeerEvaluateArgs),
+}
+
+/// Arguments of `cardiotwin peer windows`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PeerWindowsArgs {
+    /// Training run directory.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Combination (its first seed's model).
+    #[arg(long)]
+    pub combo: String,
+    /// Copies of each training record (each a random offset and, for a model trained
+    /// through the measurement model, its own sensor).
+    #[arg(long, default_value_t = 4)]
+    pub train_draws: usize,
+    /// Seed of the offsets and sensors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Arguments of `cardiotwin peer evaluate`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PeerEvaluateArgs {
+    /// The `peer windows` directory.
+    #[arg(long)]
+    pub windows: PathBuf,
+    /// The peer's draws, `[test cases, draws, biomarkers]`, physical units (default
+    /// WINDOWS/samples.npy).
+    #[arg(long)]
+    pub samples: Option<PathBuf>,
+    /// Their log densities, `[test cases, draws]` (default WINDOWS/log_prob.npy).
+    #[arg(long)]
+    pub log_prob: Option<PathBuf>,
+    /// The model's own evaluation (`evaluate --out` directory) to print beside it.
+    #[arg(long)]
+    pub ours: Option<PathBuf>,
+    /// Write the peer's metrics here (default WINDOWS/peer_metrics.json).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `cardiotwin peer`.
+pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
+    match cmd {
+        PeerCommand::Windows(a) => {
+            let combo = crate::npe::Combo::parse(&a.combo)?;
+            let dir = crate::npe::cli::model_dir(&a.run, &combo, 0);
+            let meta = super::peer::export_windows(&a.run, &dir, &a.out, a.train_draws, a.seed)?;
+            eprintln!(
+                "peer windows: {} ({}), train {} rows, val {}, test {} -> {}",
+                meta.combo,
+                meta.signals.join(", "),
+                meta.index.get("train").map_or(0, Vec::len),
+                meta.index.get("val").map_or(0, Vec::len),
+                meta.index.get("test").map_or(0, Vec::len),
+                a.out.display()
+            );
+            Ok(())
+        }
+        PeerCommand::Evaluate(a) => {
+            let samples = a
+                .samples
+                .clone()
+                .unwrap_or_else(|| a.windows.join("samples.npy"));
+            let log_prob = a
+                .log_prob
+                .clone()
+                .unwrap_or_else(|| a.windows.join("log_prob.npy"));
+            let opts = EvalOptions::default();
+            let m = super::peer::evaluate_peer(&a.windows, &samples, &log_prob, &opts)?;
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| a.windows.join("peer_metrics.json"));
+            super::evaluate::write_json(&out, &m)?;
+            let ours = match &a.ours {
+                Some(dir) => {
+                    let meta: super::peer::PeerMeta = serde_json::from_slice(
+                        &std::fs::read(a.windows.join("meta.json")).with_context(|| {
+                            format!("cannot read {}/meta.json", a.windows.display())
+                        })?,
+                    )?;
+                    let path = dir.join(&meta.combo).join("seed0").join("metrics.json");
+                    let text = std::fs::read(&path)
+                        .with_context(|| format!("cannot read {}", path.display()))?;
+                    let mm: super::evaluate::ModelMetrics = serde_json::from_slice(&text)
+                        .with_context(|| format!("{}", path.display()))?;
+                    Some(mm.metrics)
+                }
+                None => None,
+            };
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&serde_json::json!({ "peer": m, "ours": ours }))?
+                );
+                return Ok(());
+            }
+            println!(
+                "{:<10} {:>9} {:>9} {:>9} {:>9}",
+                "biomarker", "R2 peer", "R2 ours", "MACE peer", "MACE ours"
+            );
+            for (j, name) in m.biomarkers.iter().enumerate() {
+                let o = |f: &dyn Fn(&super::evaluate::Metrics) -> f64| {
+                    ours.as_ref()
+                        .map_or("-".to_string(), |x| format!("{:.3}", f(x)))
+                };
+                println!(
+                    "{:<10} {:>9.3} {:>9} {:>9.3} {:>9}",
+                    display_name(name),
+                    m.r2[j],
+                    o(&|x| x.r2[j]),
+                    m.mace[j],
+                    o(&|x| x.mace[j])
+                );
+            }
+            println!(
+                "{:<10} {:>9.3} {:>9} {:>9.3} {:>9}",
+                "mean",
+                m.r2_overall,
+                ours.as_ref()
+                    .map_or("-".into(), |x| format!("{:.3}", x.r2_overall)),
+                m.mace_overall,
+                ours.as_ref()
+                    .map_or("-".into(), |x| format!("{:.3}", x.mace_overall))
+            );
+            eprintln!(
+                "peer evaluate: {} test cases × {} draws -> {}",
+                m.n_test,
+                m.n_samples,
+                out.display()
+            );
+            Ok(())
+        }
+    }
+}

@@ -30,6 +30,7 @@ pub mod evaluate;
 pub mod figures;
 pub mod learning_curve;
 pub mod metrics;
+pub mod peer;
 pub mod report;
 pub mod sensor_sweep;
 

@@ -27,7 +27,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
-//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `device` config as `quick`, ≤ 60 epochs (the 2.5-hour budget on 2 cores); `--config paper` for the paper's network | 1 | 1000 |
+//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `device` config as `quick`, ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores); `--config paper` for the paper's network | 1 | 1000 |
 //!
 //! Since the `device` configuration trains through the measurement model (format 4),
 //! `quick` took 1,446 s on 2 cores shared with other work: dataset 400 s, training
@@ -46,11 +46,12 @@
 //! machine's; the simulator's dataset is 12 % faster. (The
 //! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
 //! dataset, for the same accuracy.)
-//! `paper`: 10,000 `fast` simulations (≈ 0.54 s each per core on version 3: ~45 min on
-//! 2 cores) and 7 `device`-size models of ≤ 60 epochs at 8,000 training records (~75
-//! min of two-core training, scaled from `quick`'s epochs; `docs/notes/paper-scale-plan.md`),
-//! then 1000 draws on each of the 1000 test cases and the export (fidelity at 300
-//! draws). With `--config paper --seeds 3` (the paper's network, ≤ 5000 epochs × 21
+//! `paper`: 10,000 `fast` simulations (4.2 per second on 2 idle cores: ~40 min) and 7
+//! `device`-size models of ≤ 100 epochs at 8,000 training records (measured epochs, two
+//! jobs at once: ppg+apw+bcg 20.7 s, ppg 7.6 s; ≈ 86 s of single-thread epochs per
+//! epoch of all seven, so ~75 min of two-core training), then 1000 draws on each of the
+//! 1000 test cases and the export (fidelity at 300 draws): ≈ 2 h 5 min estimated, not
+//! yet measured end to end (`docs/notes/paper-scale-plan.md`). With `--config paper --seeds 3` (the paper's network, ≤ 5000 epochs × 21
 //! models) it is days on 2 cores: a bigger machine's job (`--jobs`).
 //!
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on
@@ -425,9 +426,11 @@ const DEVICE_COMBO: &str = "ppg+apw+bcg";
 /// `quick`'s epoch cap for [`DEVICE_COMBO`] (the other combinations get 40).
 const DEVICE_EPOCHS_QUICK: usize = 100;
 
-/// `paper`'s epoch cap for every combination: what fits the 2.5-hour budget on 2 cores
-/// beside the dataset (see the module docs and `docs/notes/paper-scale-plan.md`).
-const PAPER_EPOCHS: usize = 60;
+/// `paper`'s epoch cap for every combination: `quick`'s choice for the exported model
+/// (100, on the validation split), affordable at 10,000 simulations for all seven
+/// within the 2.5-hour budget on 2 cores (measured epochs at 8,000 training records:
+/// ppg+apw+bcg 20.7 s, ppg 7.6 s, two jobs at once; `docs/notes/paper-scale-plan.md`).
+const PAPER_EPOCHS: usize = 100;
 
 /// Trains the `device`-config model of [`DEVICE_COMBO`] beside a run whose own
 /// configuration is too large for the wearable (same dataset, split, epoch cap and first

@@ -29,27 +29,15 @@ import json
 import os
 import time
 
+import sys
+
 import numpy as np
 import torch
 import torch.nn as nn
 
-
-class PaperCnn(nn.Module):
-    """The paper's per-signal CNN: 1024 samples → 10 × 27 features."""
-
-    def __init__(self):
-        super().__init__()
-        self.c = nn.ModuleList([
-            nn.Conv1d(1, 40, 3, 2), nn.Conv1d(40, 40, 3, 2), nn.Conv1d(40, 40, 3, 2),
-            nn.Conv1d(40, 20, 3, 1), nn.Conv1d(20, 10, 3, 1)])
-        self.pool = nn.MaxPool1d(3)
-
-    def forward(self, x):
-        for i, conv in enumerate(self.c):
-            if i == 3:
-                x = self.pool(x)
-            x = torch.relu(conv(x))
-        return x.flatten(1)
+# The paper's per-signal CNN, as the PyTorch epoch benchmark defines it.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "pytorch"))
+from npe_epoch_bench import Cnn as PaperCnn  # noqa: E402
 
 
 class Embedding(nn.Module):

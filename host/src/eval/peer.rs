@@ -167,24 +167,34 @@ pub fn export_windows(
     Ok(meta)
 }
 
-/// Reads an f32 or f64 `.npy` file of `shape`.
-fn read_values(path: &Path, shape: &[usize]) -> Result<Vec<f64>> {
+/// Reads an f32 or f64 `.npy` file whose shape `check` accepts (it returns the
+/// expected shape for the error message, or `None` when the shape is right).
+fn read_checked(
+    path: &Path,
+    check: impl Fn(&[usize]) -> Option<Vec<usize>>,
+) -> Result<(Vec<usize>, Vec<f64>)> {
     let mut f =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let a = npy::read(&mut f).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    if a.shape != shape {
+    if let Some(expected) = check(&a.shape) {
         bail!(
             "{}: shape {:?}, expected {:?} (test cases, draws, biomarkers)",
             path.display(),
             a.shape,
-            shape
+            expected
         );
     }
     let v = a.to_f64();
     if let Some(i) = v.iter().position(|x| x.is_nan()) {
         bail!("{}: value {i} is NaN", path.display());
     }
-    Ok(v)
+    Ok((a.shape, v))
+}
+
+/// Reads an f32 or f64 `.npy` file of `shape`.
+fn read_values(path: &Path, shape: &[usize]) -> Result<Vec<f64>> {
+    let ok = |s: &[usize]| (s != shape).then(|| shape.to_vec());
+    Ok(read_checked(path, ok)?.1)
 }
 
 /// Scores a peer's posterior draws on the test records of `windows` (a `peer
@@ -206,17 +216,12 @@ pub fn evaluate_peer(
     let n = meta.index.get("test").map_or(0, Vec::len);
     let d = meta.biomarkers.len();
     let truth = read_values(&windows.join("test_theta.npy"), &[n, d])?;
-    let mut f = std::fs::File::open(samples)
-        .with_context(|| format!("cannot open {}", samples.display()))?;
-    let head = npy::read(&mut f).map_err(|e| anyhow::anyhow!("{}: {e}", samples.display()))?;
-    let draws = head.shape.get(1).copied().unwrap_or(0);
-    if draws < 2 {
-        bail!(
-            "{}: needs at least 2 draws per test case",
-            samples.display()
-        );
-    }
-    let theta = read_values(samples, &[n, draws, d])?;
+    // One read: the draws per case come from the file's own shape.
+    let (shape, theta) = read_checked(samples, |s| {
+        (s.len() != 3 || s[0] != n || s[2] != d || s[1] < 2)
+            .then(|| vec![n, s.get(1).copied().unwrap_or(0).max(2), d])
+    })?;
+    let draws = shape[1];
     let log_prob = read_values(log_prob, &[n, draws])?;
     let prior_var: Vec<f64> = (0..d)
         .map(|j| {

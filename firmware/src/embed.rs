@@ -15,7 +15,7 @@ use crate::kernels::dsp::PatchBuf;
 use crate::kernels::requant::requant_i16;
 use crate::limits::*;
 use crate::model::{Model, Stage, cnn_plan, conv_out_len};
-use crate::posterior::InferError;
+use crate::error::InferError;
 
 /// 8-byte aligned storage (the DSP loops load pairs of words).
 #[repr(C, align(8))]

@@ -26,10 +26,7 @@ use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
 use crate::limits::*;
 use crate::model::Model;
-use crate::posterior::InferError;
-
-/// Context terms of all transforms' input layers.
-pub const MAX_CTX_TERMS: usize = 1024;
+use crate::error::InferError;
 
 /// ½·ln(2π).
 pub const HALF_LN_2PI: f32 = 0.918_938_5;

@@ -28,6 +28,7 @@ extern crate std;
 pub mod demo;
 pub mod demo_infer;
 pub mod embed;
+pub mod error;
 pub mod flow;
 pub mod format;
 pub mod kernels;

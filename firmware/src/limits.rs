@@ -47,3 +47,7 @@ pub const MAX_RECORDS: usize = 4;
 pub const MAX_NAME: usize = 32;
 /// Posterior draws one call may ask for (the caller's buffers hold them).
 pub const MAX_SAMPLES: usize = 1 << 20;
+
+/// Context terms of all transforms' input layers (the flow's precomputed context
+/// products, [`crate::flow::Context`]).
+pub const MAX_CTX_TERMS: usize = 1024;

@@ -682,7 +682,7 @@ fn validate(
         .map(|m| m.layers.first().map(|l| l.degrees.len()).unwrap_or(0))
         .sum();
     check(
-        terms <= crate::flow::MAX_CTX_TERMS,
+        terms <= MAX_CTX_TERMS,
         "flow.transforms[].layers[0]",
         "at most 1024 input-layer units over all transforms",
     )?;

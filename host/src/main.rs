@@ -18,11 +18,11 @@ enum Command {
     /// Run a 1D arterial network (openBF YAML) to its periodic steady state and write
     /// the last cycle of every vessel as CSV plus summary.json.
     #[command(name = "sim-1d")]
-    Sim1d(cardiotwin::sim::cli::Sim1dArgs),
+    Sim1d(cardiotwin::commands::sim::Sim1dArgs),
     /// Throughput benchmarks (JSON on stdout).
-    Bench(cardiotwin::sim::cli::BenchArgs),
+    Bench(cardiotwin::commands::sim::BenchArgs),
     /// One closed-loop 0D-1D simulation: signals, traces and biomarkers (CSV, JSON, PNG).
-    Simulate(cardiotwin::closedloop::cli::SimulateArgs),
+    Simulate(cardiotwin::commands::simulate::SimulateArgs),
     /// Simulation datasets: generate, info, plot, sensitivity, merge.
     #[command(subcommand)]
     Dataset(cardiotwin::dataset::cli::DatasetCommand),
@@ -83,9 +83,9 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),
-        Command::Sim1d(args) => cardiotwin::sim::cli::run_sim1d(&args),
-        Command::Bench(args) => cardiotwin::sim::cli::run_bench(&args),
-        Command::Simulate(args) => cardiotwin::closedloop::cli::run(&args),
+        Command::Sim1d(args) => cardiotwin::commands::sim::run_sim1d(&args),
+        Command::Bench(args) => cardiotwin::commands::sim::run_bench(&args),
+        Command::Simulate(args) => cardiotwin::commands::simulate::run(&args),
         Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
         Command::Train(args) => cardiotwin::npe::cli::run(&args),
         Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),

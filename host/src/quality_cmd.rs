@@ -279,7 +279,7 @@ fn model_rates(
             .collect::<Result<Vec<_>>>()?;
         clean.push(verdict(model, &plain, t, &mut scratch)?);
         sensed.push(verdict(model, &genuine, t, &mut scratch)?);
-        let mut rng = crate::npe::rng::Rng::derived(&[seed, rec.index[r], 0x6A4E]);
+        let mut rng = crate::util::rng::Rng::derived(&[seed, rec.index[r], 0x6A4E]);
         for (i, &kind) in kinds.iter().enumerate() {
             let w = &plain[i];
             let rms = (w.iter().map(|v| v * v).sum::<f32>() / w.len() as f32).sqrt();
@@ -390,7 +390,7 @@ pub fn measure(args: &QualityArgs) -> Result<QualityReport> {
             genuine_sensor[r].push(q);
             // White noise of the window's RMS (seeded per record).
             let rms = (w.iter().map(|v| v * v).sum::<f32>() / w.len() as f32).sqrt();
-            let mut rng = crate::npe::rng::Rng::derived(&[args.seed, rec.index[r], 0x0415E]);
+            let mut rng = crate::util::rng::Rng::derived(&[args.seed, rec.index[r], 0x0415E]);
             let mut x: Vec<f32> = (0..WINDOW_LEN).map(|_| rng.normal() as f32 * rms).collect();
             let mut c = Cascade::new(&SignalConfig::default_for(kind).band);
             x.iter_mut().for_each(|v| *v = c.step(*v));

@@ -2,7 +2,7 @@
 //! raw little-endian `f32` and `.npy` files. Every command that reads a recording
 //! (`preprocess`, `infer`) reads it here.
 
-use crate::dataset::npy;
+use crate::util::npy;
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 

@@ -278,3 +278,47 @@ fn a_rerun_replaces_every_output_and_an_unusable_out_fails_before_simulating() {
     assert!(t0.elapsed().as_secs_f64() < 5.0, "it simulated first");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `sim-1d` on an openBF network writes one CSV per vessel and the summary.
+#[test]
+fn cli_writes_csvs_and_summary() {
+    let out = std::env::temp_dir().join(format!("cardiotwin-sim1d-{}", std::process::id()));
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_cardiotwin"))
+        .args(["sim-1d", "--network"])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../simulator/data/boileau2015/ibif/ibif.yaml"
+        ))
+        .args(["--dx", "0.2", "--out"])
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .expect("run cardiotwin");
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&status.stdout).expect("summary on stdout");
+    for key in [
+        "cycles_run",
+        "converged",
+        "wall_time_s",
+        "node_count",
+        "steps",
+        "node_updates_per_s",
+    ] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(summary["converged"], serde_json::Value::Bool(true));
+    let text = std::fs::read_to_string(out.join("d1.csv")).expect("d1.csv");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t_s,p_in_kpa,p_mid_kpa,p_out_kpa,q_in_ml_s,q_mid_ml_s,q_out_ml_s,r_mid_mm")
+    );
+    assert_eq!(lines.count(), 1100, "one 1.1 s cycle at 1 ms");
+    assert!(out.join("summary.json").exists() && out.join("parent.csv").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -453,7 +453,7 @@ fn a_learning_curve_trains_nested_subsets_against_one_test_set() {
 /// out at R² ≈ 1, a prior's (other cases' truths, never the case's own) near or below 0.
 #[test]
 fn peer_windows_and_evaluate_score_another_estimators_draws() {
-    use cardiotwin::dataset::npy::{self, Dtype};
+    use cardiotwin::util::npy::{self, Dtype};
     let dir = tmp("peer");
     let (ds, runp, win) = (dir.join("ds"), dir.join("run"), dir.join("win"));
     let s = |p: &Path| p.display().to_string();

@@ -21,7 +21,7 @@ use cardiotwin::eval::metrics::{
     tarp,
 };
 use cardiotwin::npe::Samples;
-use cardiotwin::npe::rng::Rng;
+use cardiotwin::util::rng::Rng;
 
 const N: usize = 2000;
 const M: usize = 400;

@@ -5,7 +5,7 @@
 //! windows, and its errors for missing signals, bad files and missing rates.
 
 use cardiotwin::dataset::manifest::Manifest;
-use cardiotwin::dataset::npy;
+use cardiotwin::util::npy;
 use cardiotwin::dataset::store::read_array;
 use cardiotwin::npe::Posterior;
 use cardiotwin::npe::data::{Split, channel_index};

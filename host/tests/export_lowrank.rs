@@ -13,7 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use cardiotwin::export::lowrank::factorise;
-use cardiotwin::npe::rng::Rng;
+use cardiotwin::util::rng::Rng;
 use cardiotwin_firmware::build::synthetic::{self, SyntheticSpec};
 use cardiotwin_firmware::build::{self, FloatDense, FloatModel, QuantizeOptions};
 

@@ -18,7 +18,7 @@ use cardiotwin::infer_cmd::{Recording, infer};
 use cardiotwin::npe::config::{Combo, NpeConfig};
 use cardiotwin::npe::contract::{Amplitude, ApwLevel, InputContract};
 use cardiotwin::npe::data::BiomarkerScaler;
-use cardiotwin::npe::rng::Rng;
+use cardiotwin::util::rng::Rng;
 use cardiotwin::npe::train::{
     AffineConst, DatasetRef, MODEL_FORMAT, MODEL_FORMAT_VERSION, SignalInput,
 };

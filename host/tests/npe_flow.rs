@@ -5,7 +5,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use cardiotwin::npe::config::{Activation, FlowConfig, Permutation};
 use cardiotwin::npe::made::Made;
 use cardiotwin::npe::maf::{HALF_LN_2PI, Maf};
-use cardiotwin::npe::rng::Rng;
+use cardiotwin::util::rng::Rng;
 
 const D: usize = 13;
 const C: usize = 7;

@@ -25,7 +25,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use cardiotwin::npe::clip::clip_global_norm;
 use cardiotwin::npe::config::{Activation, FlowConfig, Permutation};
 use cardiotwin::npe::maf::Maf;
-use cardiotwin::npe::rng::Rng;
+use cardiotwin::util::rng::Rng;
 
 const D: usize = 3;
 const A: [[f64; 3]; 3] = [[1.0, 0.5, 0.0], [0.0, 1.0, -0.3], [0.2, 0.0, 0.8]];

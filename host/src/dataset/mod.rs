@@ -3,7 +3,7 @@
 //!
 //! - [`prior`]: the uniform prior, sampled from (seed, index).
 //! - [`simulator`]: the simulator interface, channel and biomarker order, the toy model.
-//! - [`npy`]: the `.npy` reader/writer.
+//! - `.npy` reader/writer: [`crate::util::npy`].
 //! - [`manifest`], [`store`]: the manifest, shard files, atomic writes, checksums.
 //! - [`generate`]: parallel, resumable generation; [`info`], [`merge`], [`plot`].
 //! - [`lock`]: one writer per dataset directory.
@@ -16,7 +16,6 @@ pub mod info;
 pub mod lock;
 pub mod manifest;
 pub mod merge;
-pub mod npy;
 pub mod plot;
 pub use crate::schema::prior;
 pub mod sensitivity;

@@ -494,7 +494,7 @@ mod tests {
     use super::*;
 
     fn uniform(n: usize, d: usize, seed: u64) -> Vec<Vec<f64>> {
-        let mut rng = crate::npe::rng::Rng::derived(&[seed]);
+        let mut rng = crate::util::rng::Rng::derived(&[seed]);
         (0..n)
             .map(|_| (0..d).map(|_| rng.uniform()).collect())
             .collect()

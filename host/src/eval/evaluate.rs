@@ -16,12 +16,11 @@ use super::nan;
 use crate::npe::cli::{RunInfo, model_dir};
 use crate::npe::data::{Records, Split, load_records_with, read_manifest};
 use crate::npe::measurement::{MeasurementConfig, MeasurementKind, SensorRanges, draw_all};
-use crate::npe::rng::derive_seed;
+use crate::util::rng::derive_seed;
 use crate::npe::{Combo, Posterior, Samples};
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -465,10 +464,7 @@ pub struct RunEvaluation {
 
 fn sha256_file(p: &Path) -> Result<String> {
     let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-    Ok(Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(crate::util::sha256_hex(&bytes))
 }
 
 /// An evaluation's `metrics.json`: combination → biomarker → summary over seeds.

@@ -18,7 +18,7 @@
 //! - [`bimodality_coefficient`]: Sarle's coefficient (> 5/9 suggests multimodality).
 
 use crate::npe::Samples;
-use crate::npe::rng::Rng;
+use crate::util::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 /// The paper's nine nominal levels 0.1, …, 0.9.
@@ -41,18 +41,7 @@ pub fn sorted_marginal(samples: &Samples, obs: usize, j: usize) -> Vec<f64> {
     v
 }
 
-/// Quantile `p` of sorted values by linear interpolation between order statistics
-/// (NumPy's default "linear" method). NaN for no values.
-pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
-    let n = sorted.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
-    let lo = h.floor() as usize;
-    let hi = (lo + 1).min(n - 1);
-    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
-}
+pub use cardiotwin_sim::util::quantile_sorted;
 
 /// The central equal-tailed interval of level `c`: quantiles (1 − c)/2 and (1 + c)/2.
 pub fn central_interval(sorted: &[f64], c: f64) -> (f64, f64) {

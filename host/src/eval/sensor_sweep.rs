@@ -29,7 +29,7 @@ use super::metrics;
 use crate::npe::cli::model_dir;
 use crate::npe::data::{Split, load_records_with};
 use crate::npe::measurement::SensorDraw;
-use crate::npe::rng::Rng;
+use crate::util::rng::Rng;
 use crate::npe::{Combo, Posterior};
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::{MODEL_RATE_HZ, SignalKind};

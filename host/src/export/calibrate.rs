@@ -21,7 +21,7 @@
 use crate::npe::Posterior;
 use crate::npe::data::{Records, Split, load_records_with};
 use crate::npe::measurement::draw_all;
-use crate::npe::rng::Rng;
+use crate::util::rng::Rng;
 use anyhow::{Result, bail};
 use cardiotwin_firmware::build::Calibration;
 use cardiotwin_shared::{SignalKind, WINDOW_LEN};

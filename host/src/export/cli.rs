@@ -15,7 +15,6 @@ use anyhow::{Context, Result, bail};
 use cardiotwin_firmware::build::{self, FloatModel, QuantizeOptions};
 use cardiotwin_shared::WINDOW_LEN;
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -305,13 +304,7 @@ fn progress_bar(len: u64, show: bool, prefix: &str) -> indicatif::ProgressBar {
     bar
 }
 
-/// Lower-case hex SHA-256 of `bytes` (the card's checksums).
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
+use crate::util::sha256_hex;
 
 /// Windows of case `i` of `obs`, one slice per signal.
 pub fn case_windows(obs: &Observations, i: usize) -> Vec<&[f32]> {

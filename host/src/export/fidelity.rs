@@ -25,7 +25,7 @@
 use crate::eval::metrics::{self, LEVELS};
 use crate::eval::nan;
 use crate::npe::Samples;
-use crate::npe::rng::derive_seed;
+use crate::util::rng::derive_seed;
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 

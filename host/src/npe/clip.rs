@@ -67,7 +67,7 @@ pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_
 mod tests {
     use super::*;
     use crate::npe::layers::Dense;
-    use crate::npe::rng::Rng;
+    use crate::util::rng::Rng;
     use burn::tensor::{Device, TensorData};
 
     fn grads_of(layer: &Dense, scale: f32, dev: &Device) -> GradientsParams {

@@ -385,27 +385,9 @@ impl TrainConfig {
     /// trained), lr 2e-3 with a plateau patience of 3, and biomarker jitter σ = 0.2
     /// fading linearly over the epochs to a floor of 0.05.
     ///
-    /// Measured on the 2000-simulation `quick` dataset, ppg+apw+bcg, 200 test cases ×
-    /// 300 draws (mean R² over the 13, biomarkers with R² ≥ 0.9, mean MACE): paper
-    /// optimisation (80 epochs) 0.011; batch 32 alone 0.738 (both on an earlier
-    /// simulator); σ = 0.05 fading with the rate, 40 epochs 0.836 / 4 / 0.046 and 80
-    /// epochs 0.868 / 8 / 0.053; σ = 0.2 fading with the rate 0.889 / 9 / 0.081 (wide,
-    /// under-confident posteriors: the rate falls once, so σ ends at 0.1); σ = 0.2
-    /// fading over the epochs 0.865 / 7 / 0.026 (this setting). A jitter that falls
-    /// early (plateau patience 1 or 2, or σ = 0.02) lowers the loss and ruins the
-    /// embedding: mean R² 0.40–0.67 — the flow learns the 7-dimensional manifold of
-    /// the 13 biomarkers before the CNN learns the signals.
-    ///
-    /// The floor and `reproduce --preset quick`'s 100 epochs for the exported
-    /// ppg+apw+bcg model were chosen on the *validation* split (`evaluate --split val`,
-    /// simulator version 2, `quick` dataset, `device` size, 4 seeds, 300 draws; mean R²
-    /// / biomarkers at R² ≥ 0.9 in the seed mean / mean MACE ± sd over seeds): 40 epochs
-    /// without a floor (the earlier setting) 0.855 / 7 / 0.066 ± 0.030; 40 epochs, floor
-    /// 0.05: 0.859 / 7 / 0.055 ± 0.009; 55 epochs 0.870 / 8 / 0.060; 100 epochs 0.889 /
-    /// 9 / 0.082 ± 0.015, over-confident (coverage bias −0.08 to −0.12 on 9 biomarkers);
-    /// 100 epochs, floor 0.02: 0.888 / 10 / 0.073 ± 0.017; **100 epochs, floor 0.05:
-    /// 0.892 / 10 / 0.065 ± 0.005** (coverage bias within ±0.07 except HR +0.13 and
-    /// MAP +0.25, whose posteriors are narrower than the floor).
+    /// The batch, the rate and the jitter schedule were chosen on the `quick` dataset;
+    /// the floor and the exported model's 100 epochs on its validation split. The
+    /// measurements are in `docs/notes/training-small-data.md`.
     pub fn small_data() -> Self {
         Self {
             lr: 2e-3,

@@ -16,9 +16,9 @@
 use super::config::{DataConfig, LogMode};
 use super::contract::InputContract;
 use super::measurement::{self, SensorDraw, StreamView};
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use crate::dataset::manifest::Manifest;
-use crate::dataset::npy::Dtype;
+use crate::util::npy::Dtype;
 use crate::dataset::store::read_array;
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::pipeline::Preprocessor;

@@ -7,7 +7,7 @@
 
 use super::config::EmbeddingConfig;
 use super::layers::{Conv1dLayer, ConvWeights, Dense, DenseWeights};
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use anyhow::Result;
 use burn::module::Module;
 use burn::tensor::activation::relu;

@@ -1,7 +1,7 @@
 //! Building blocks with explicit, seeded initialisation and plain-data weight access
 //! (for export): dense and 1D convolution layers.
 
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use burn::module::{Module, Param};
 use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;

@@ -10,7 +10,7 @@
 
 use super::config::Activation;
 use super::layers::{Dense, DenseWeights, dense_init, to_vec};
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use burn::module::{Module, Param};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};

@@ -13,7 +13,7 @@
 
 use super::config::{FlowConfig, Permutation};
 use super::made::{Made, MadeWeights};
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 

@@ -28,7 +28,7 @@
 //! geometry; an inverted PPG is the out-of-distribution guard's job), the PPG's and
 //! BCG's DC offset (the high-pass and baseline removal take it out exactly).
 
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use anyhow::{Result, bail};
 use cardiotwin_shared::biquad::Cascade;
 use cardiotwin_shared::{MODEL_RATE_HZ, Resampler, SignalConfig, SignalKind, WINDOW_LEN};

@@ -25,7 +25,6 @@ pub mod measurement;
 pub mod model;
 pub mod plot;
 pub mod posterior;
-pub mod rng;
 pub mod scheduler;
 pub mod train;
 

@@ -3,7 +3,7 @@
 use super::config::NpeConfig;
 use super::embedding::{Embedding, EmbeddingWeights};
 use super::maf::{Maf, MafWeights};
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use anyhow::Result;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};

@@ -8,7 +8,7 @@ use super::config::Combo;
 use super::data::{Records, device_config};
 use super::measurement::SensorDraw;
 use super::model::NpeModel;
-use super::rng::Rng;
+use crate::util::rng::Rng;
 use super::train::{ModelMeta, default_device, load_model};
 use anyhow::{Context, Result, bail};
 use burn::module::Module;

@@ -13,7 +13,7 @@ use super::contract::InputContract;
 use super::data::{BiomarkerScaler, Records, Split, fit_input, load_records_with};
 use super::measurement::{self, MeasurementConfig};
 use super::model::{NpeModel, ParamCounts};
-use super::rng::{Rng, derive_seed};
+use crate::util::rng::{Rng, derive_seed};
 use super::scheduler::ReduceLrOnPlateau;
 use anyhow::{Context, Result, bail};
 use burn::module::Module;

@@ -483,7 +483,7 @@ fn export_stage(
     let ctm = export.join("device.ctm");
     let card_file = card_path(&ctm);
     let weights = model_dir(run, &combo, 0).join("model.bpk");
-    let weights_sha = crate::export::cli::sha256_hex(
+    let weights_sha = crate::util::sha256_hex(
         &std::fs::read(&weights).with_context(|| format!("cannot read {}", weights.display()))?,
     );
     let reusable = card_file.is_file()

@@ -4,6 +4,7 @@
 //! buffer) → int16 features, concatenated → the context (int16 projection, or the
 //! features themselves).
 
+use crate::error::InferError;
 use crate::format::{Cnn, Conv};
 use crate::kernels::Path;
 use crate::kernels::conv::{
@@ -15,7 +16,6 @@ use crate::kernels::dsp::PatchBuf;
 use crate::kernels::requant::requant_i16;
 use crate::limits::*;
 use crate::model::{Model, Stage, cnn_plan, conv_out_len};
-use crate::error::InferError;
 
 /// 8-byte aligned storage (the DSP loops load pairs of words).
 #[repr(C, align(8))]

@@ -17,6 +17,7 @@
 //! (ReLU), μ and the raw log-scale come out in f32; α = B·tanh(a/B),
 //! x = z·exp(α) + μ, with `libm` only.
 
+use crate::error::InferError;
 use crate::format::{Made, MadeLayer};
 use crate::kernels::dense::{dot_i8, dot_i8_i16};
 use crate::kernels::dsp::{
@@ -26,7 +27,6 @@ use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
 use crate::limits::*;
 use crate::model::Model;
-use crate::error::InferError;
 
 /// ½·ln(2π).
 pub const HALF_LN_2PI: f32 = 0.918_938_5;

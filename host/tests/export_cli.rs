@@ -5,10 +5,10 @@
 //! windows, and its errors for missing signals, bad files and missing rates.
 
 use cardiotwin::dataset::manifest::Manifest;
-use cardiotwin::util::npy;
 use cardiotwin::dataset::store::read_array;
 use cardiotwin::npe::Posterior;
 use cardiotwin::npe::data::{Split, channel_index};
+use cardiotwin::util::npy;
 use cardiotwin_shared::SignalKind;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};

@@ -18,11 +18,11 @@ use cardiotwin::infer_cmd::{Recording, infer};
 use cardiotwin::npe::config::{Combo, NpeConfig};
 use cardiotwin::npe::contract::{Amplitude, ApwLevel, InputContract};
 use cardiotwin::npe::data::BiomarkerScaler;
-use cardiotwin::util::rng::Rng;
 use cardiotwin::npe::train::{
     AffineConst, DatasetRef, MODEL_FORMAT, MODEL_FORMAT_VERSION, SignalInput,
 };
 use cardiotwin::npe::{ModelMeta, NpeModel, Observations, Posterior};
+use cardiotwin::util::rng::Rng;
 use cardiotwin_firmware::build::{self, Calibration, FloatModel, QuantizeOptions};
 use cardiotwin_shared::{MODEL_RATE_HZ, WINDOW_LEN};
 

@@ -8,6 +8,8 @@
 //! Accuracy (checked against f64 in the tests below): `exp` ≤ 2e-7 relative on
 //! [−87, 88]; `expm1` ≤ 3e-7 relative; `tanh` ≤ 4e-7 relative; `ln` ≤ 3e-7
 //! relative (or 1e-7 absolute near 1); `sqrt` is `libm::sqrtf` (correctly rounded).
+//! `micromath` would be the crate for fast f32 maths, but at about 1e-3 relative it
+//! is too coarse for the flow's log densities and the acceptance test on them.
 
 const LOG2E: f32 = core::f32::consts::LOG2_E;
 /// ln 2 split so that `k · LN2_HI` is exact for |k| < 2^10.

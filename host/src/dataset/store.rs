@@ -2,8 +2,8 @@
 //! `shard-NNNNN-errors.json`, written atomically and listed in the manifest.
 
 use super::manifest::{FileEntry, ShardEntry, atomic_write, sha256_hex};
-use crate::util::npy::{self, Dtype};
 use super::simulator::{BIOMARKERS, CHANNELS, Failure, SIGNAL_SAMPLES, Simulation};
+use crate::util::npy::{self, Dtype};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -19,10 +19,10 @@
 //! are the evaluation's (the fixed offset, as simulated).
 
 use super::evaluate::{EvalOptions, compute_metrics, write_json};
-use crate::util::npy::{self, Dtype};
 use crate::npe::data::{Split, load_records_with};
 use crate::npe::measurement::{MeasurementKind, draw_all};
 use crate::npe::posterior::{Posterior, Samples};
+use crate::util::npy::{self, Dtype};
 use crate::util::rng::Rng;
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::WINDOW_LEN;

@@ -16,10 +16,10 @@
 use super::config::{DataConfig, LogMode};
 use super::contract::InputContract;
 use super::measurement::{self, SensorDraw, StreamView};
-use crate::util::rng::Rng;
 use crate::dataset::manifest::Manifest;
-use crate::util::npy::Dtype;
 use crate::dataset::store::read_array;
+use crate::util::npy::Dtype;
+use crate::util::rng::Rng;
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::pipeline::Preprocessor;
 use cardiotwin_shared::{Affine, Baseline, SignalConfig, SignalKind, WINDOW_LEN};

@@ -3,9 +3,10 @@
 //! byte order).
 //!
 //! Hand-written rather than `npyz`/`ndarray-npy` on purpose: the dataset's checksums
-//! pin the exact header bytes (NumPy's 64-byte padding), and the reader must refuse a
-//! header that claims more data than the file holds *before* allocating it (signal
-//! files come from users); both fit in this file without another dependency.
+//! pin the exact header bytes, NumPy's own (`'shape': (4, 2560)` padded to 64 bytes;
+//! `npyz` 0.8 writes `(4, 2560, )`, which would change every shard's SHA-256), and the
+//! reader must refuse a header that claims more data than the file holds *before*
+//! allocating it (signal files come from users).
 
 use std::io::{Read, Write};
 

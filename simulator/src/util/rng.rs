@@ -1,14 +1,17 @@
-//! A small seeded PRNG (xoshiro256++ seeded by SplitMix64) so that weight
-//! initialisation, shuffling, window offsets and posterior draws are reproducible
-//! bit for bit and independent of burn's global generator.
+//! The seeded generator of weight initialisation, shuffling, window offsets and
+//! posterior draws: xoshiro256++ seeded by SplitMix64, both from `rand_xoshiro` (the
+//! Rand project's reference translations), so runs are reproducible bit for bit and
+//! independent of burn's global generator. What is ours is on top: how named
+//! sub-streams are derived ([`derive_seed`]) and the draws made from the bits.
 
-/// SplitMix64 step: also used to derive independent stream seeds.
+use rand_core::{Rng as _, SeedableRng};
+use rand_xoshiro::{SplitMix64, Xoshiro256PlusPlus};
+
+/// One SplitMix64 step from `state`: also used to derive independent stream seeds.
 pub fn splitmix64(state: &mut u64) -> u64 {
+    let out = SplitMix64::seed_from_u64(*state).next_u64();
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    out
 }
 
 /// Mixes a list of words into one seed (order matters).
@@ -23,25 +26,19 @@ pub fn derive_seed(parts: &[u64]) -> u64 {
     out
 }
 
-/// xoshiro256++.
+/// xoshiro256++ with a cached second normal draw.
 #[derive(Debug, Clone)]
 pub struct Rng {
-    s: [u64; 4],
+    s: Xoshiro256PlusPlus,
     spare_normal: Option<f64>,
 }
 
 impl Rng {
-    /// Seeds the generator (any seed, including 0, is fine).
+    /// Seeds the generator (any seed, including 0, is fine): the state is four
+    /// SplitMix64 outputs of `seed`.
     pub fn new(seed: u64) -> Self {
-        let mut sm = seed;
-        let s = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
         Self {
-            s,
+            s: Xoshiro256PlusPlus::seed_from_u64(seed),
             spare_normal: None,
         }
     }
@@ -53,18 +50,7 @@ impl Rng {
 
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        let result = self.s[0]
-            .wrapping_add(self.s[3])
-            .rotate_left(23)
-            .wrapping_add(self.s[0]);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        result
+        self.s.next_u64()
     }
 
     /// Uniform on [0, 1) with 53 random bits.
@@ -120,6 +106,53 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The published algorithms, written out (Vigna's `splitmix64.c` and
+    /// `xoshiro256plusplus.c`): the oracle the crate's generator must match bit for
+    /// bit, so that every dataset, model and draw made before it stays reproducible.
+    struct Reference([u64; 4]);
+
+    fn reference_splitmix64(x: &mut u64) -> u64 {
+        *x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *x;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    impl Reference {
+        fn new(seed: u64) -> Self {
+            let mut x = seed;
+            Self(std::array::from_fn(|_| reference_splitmix64(&mut x)))
+        }
+        fn next(&mut self) -> u64 {
+            let s = &mut self.0;
+            let r = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
+            let t = s[1] << 17;
+            s[2] ^= s[0];
+            s[3] ^= s[1];
+            s[1] ^= s[2];
+            s[0] ^= s[3];
+            s[2] ^= t;
+            s[3] = s[3].rotate_left(45);
+            r
+        }
+    }
+
+    #[test]
+    fn the_crate_generator_is_the_published_xoshiro256pp_with_splitmix_seeding() {
+        for seed in [0, 1, 7, 2026, u64::MAX, derive_seed(&[3, 1, 4])] {
+            let (mut ours, mut reference) = (Rng::new(seed), Reference::new(seed));
+            for i in 0..10_000 {
+                assert_eq!(ours.next_u64(), reference.next(), "seed {seed}, draw {i}");
+            }
+            let (mut a, mut b) = (seed, seed);
+            for _ in 0..100 {
+                assert_eq!(splitmix64(&mut a), reference_splitmix64(&mut b));
+                assert_eq!(a, b);
+            }
+        }
+    }
 
     #[test]
     fn same_seed_same_stream_and_moments() {

@@ -2,8 +2,8 @@
 
 use super::generate::{GenerateOptions, generate};
 use super::manifest::Job;
-use super::simulator::{Simulator, ToyCirculation};
-use anyhow::{Result, bail};
+use super::simulator::simulator_for;
+use anyhow::Result;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -103,19 +103,6 @@ fn parse_job(s: &str) -> Result<Job, String> {
         return Err(format!("--shard {s}: need 0 <= K < M"));
     }
     Ok(Job { index, count })
-}
-
-/// The simulator behind a preset name.
-pub fn simulator_for(preset: &str) -> Result<Box<dyn Simulator>> {
-    match preset {
-        "toy" => Ok(Box::new(ToyCirculation)),
-        "quick" | "fast" | "paper" => Ok(Box::new(
-            crate::closedloop::simulator::ClosedLoopSimulator {
-                preset: crate::closedloop::preset::Preset::named(preset)?,
-            },
-        )),
-        other => bail!("unknown preset '{other}' (use toy, quick, fast or paper)"),
-    }
 }
 
 /// Runs a dataset command.

@@ -174,6 +174,20 @@ impl Simulator for ToyCirculation {
     }
 }
 
+/// The simulator behind a preset name: the registry every command that makes data
+/// goes through (`dataset generate`, `reproduce`).
+pub fn simulator_for(preset: &str) -> anyhow::Result<Box<dyn Simulator>> {
+    match preset {
+        "toy" => Ok(Box::new(ToyCirculation)),
+        "quick" | "fast" | "paper" => Ok(Box::new(
+            crate::closedloop::simulator::ClosedLoopSimulator {
+                preset: crate::closedloop::preset::Preset::named(preset)?,
+            },
+        )),
+        other => anyhow::bail!("unknown preset '{other}' (use toy, quick, fast or paper)"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

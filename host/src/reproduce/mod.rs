@@ -57,9 +57,9 @@
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on
 //! its own single-thread pool; sampling uses burn's CPU backend threads.
 
-use crate::dataset::cli::simulator_for;
 use crate::dataset::generate::{GenerateOptions, generate};
 use crate::dataset::manifest::{Job, Manifest};
+use crate::dataset::simulator::simulator_for;
 use crate::eval::cli::evaluate_and_report;
 use crate::eval::evaluate::{EvalOptions, write_json};
 use crate::eval::report::{ReportContext, StageTime};

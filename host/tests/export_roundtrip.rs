@@ -12,8 +12,8 @@
 
 use burn::tensor::Device;
 use cardiotwin::export::calibrate::model_kinds;
-use cardiotwin::export::cli::case_scalars;
 use cardiotwin::export::convert::float_model;
+use cardiotwin::export::pipeline::case_scalars;
 use cardiotwin::infer_cmd::{Recording, infer};
 use cardiotwin::npe::config::{Combo, NpeConfig};
 use cardiotwin::npe::contract::{Amplitude, ApwLevel, InputContract};

@@ -1,10 +1,10 @@
 //! `cardiotwin evaluate`: every (combination, seed) model of a run on its test set.
 
 use super::display_name;
-use super::evaluate::{EvalOptions, EvalSplit, RunEvaluation, Summary, evaluate_run};
-use super::report::{ReportContext, write_figures, write_report};
+use super::evaluate::{EvalOptions, EvalSplit};
+use super::report::{ReportContext, evaluate_and_report, table};
 use anyhow::{Context, Result};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `cardiotwin evaluate`.
 #[derive(clap::Args, Debug, Clone)]
@@ -43,63 +43,6 @@ pub struct EvaluateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// Evaluates, writes figures and the report; returns the evaluation and report path.
-pub fn evaluate_and_report(
-    run: &Path,
-    out: &Path,
-    opts: &EvalOptions,
-    ctx: &ReportContext,
-) -> Result<(RunEvaluation, PathBuf)> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let ev = evaluate_run(run, out, opts)?;
-    write_figures(out, &ev)?;
-    let report = write_report(out, &ev, ctx)?;
-    Ok((ev, report))
-}
-
-/// The summary as a plain-text table (stdout of `evaluate`).
-pub fn table(s: &Summary) -> String {
-    let mut t = format!(
-        "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11}\n",
-        "combo", "seeds", "MACE", "R2 (mean)", "TARP |dev|", "contraction"
-    );
-    let pm = |m: f64, sd: f64, p: usize| {
-        if sd.is_finite() {
-            format!("{m:.p$}±{sd:.p$}")
-        } else {
-            format!("{m:.p$}")
-        }
-    };
-    for c in &s.combos {
-        t.push_str(&format!(
-            "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11.3}\n",
-            c.combo,
-            c.seeds,
-            pm(c.mace_mean, c.mace_std, 4),
-            pm(c.r2_mean, c.r2_std, 3),
-            pm(c.tarp_mean, c.tarp_std, 3),
-            c.contraction
-        ));
-    }
-    if let Some(first) = s.combos.first() {
-        t.push_str("\nMACE / R2 per biomarker (mean over seeds)\n");
-        t.push_str(&format!("{:<8}", "marker"));
-        for c in &s.combos {
-            t.push_str(&format!(" {:>14}", c.combo));
-        }
-        t.push('\n');
-        for (j, key) in first.biomarkers.iter().enumerate() {
-            t.push_str(&format!("{:<8}", display_name(key)));
-            for c in &s.combos {
-                let b = &c.per_biomarker[j];
-                t.push_str(&format!(" {:>6.4}/{:>7.3}", b.mace_mean, b.r2_mean));
-            }
-            t.push('\n');
-        }
-    }
-    t
 }
 
 /// Runs `cardiotwin evaluate`.
@@ -226,7 +169,7 @@ pub fn run_learning_curve(args: &LearningCurveArgs) -> Result<()> {
         sizes: args.sizes.clone(),
         combos: crate::npe::Combo::parse_list(&args.combos)?,
         seeds: args.seeds,
-        jobs: args.jobs.unwrap_or_else(crate::npe::cli::default_jobs),
+        jobs: args.jobs.unwrap_or_else(crate::npe::run::default_jobs),
         eval: EvalOptions {
             samples: args.samples,
             progress: !args.quiet,
@@ -388,7 +331,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
     match cmd {
         PeerCommand::Windows(a) => {
             let combo = crate::npe::Combo::parse(&a.combo)?;
-            let dir = crate::npe::cli::model_dir(&a.run, &combo, 0);
+            let dir = crate::npe::run::model_dir(&a.run, &combo, 0);
             let meta = super::peer::export_windows(&a.run, &dir, &a.out, a.train_draws, a.seed)?;
             eprintln!(
                 "peer windows: {} ({}), train {} rows, val {}, test {} -> {}",

@@ -13,9 +13,9 @@
 
 use super::metrics::{self, ChiSquare, LEVELS, Tarp};
 use super::nan;
-use crate::npe::cli::{RunInfo, model_dir};
 use crate::npe::data::{Records, Split, load_records_with, read_manifest};
 use crate::npe::measurement::{MeasurementConfig, MeasurementKind, SensorRanges, draw_all};
+use crate::npe::run::{RunInfo, model_dir};
 use crate::npe::{Combo, Posterior, Samples};
 use crate::util::rng::derive_seed;
 use anyhow::{Context, Result, bail};

@@ -17,7 +17,7 @@
 //! flat one is limited by the estimator or by what the signal holds.
 
 use super::evaluate::{EvalOptions, evaluate_run};
-use crate::npe::cli::{RunModels, train_run};
+use crate::npe::run::{RunModels, train_run};
 use crate::npe::{Combo, NpeConfig};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};

@@ -4,7 +4,7 @@
 //! The paper's numbers are `host/data/paper_results.toml` (Tables 2 and 3 of the seed
 //! text, §III), compiled into the binary.
 
-use super::evaluate::{ComboSummary, EvalSplit, RunEvaluation, Summary};
+use super::evaluate::{ComboSummary, EvalOptions, EvalSplit, RunEvaluation, Summary, evaluate_run};
 use super::figures::{self, BarMetric, FIG3_PAIRS};
 use super::metrics::{BIMODALITY_THRESHOLD, mean_sd};
 use super::{FIGURE_BIOMARKERS, display_name};
@@ -710,4 +710,61 @@ pub fn write_report(out: &Path, ev: &RunEvaluation, ctx: &ReportContext) -> Resu
     let p = out.join("report.md");
     std::fs::write(&p, r).with_context(|| format!("cannot write {}", p.display()))?;
     Ok(p)
+}
+
+/// Evaluates, writes figures and the report; returns the evaluation and report path.
+pub fn evaluate_and_report(
+    run: &Path,
+    out: &Path,
+    opts: &EvalOptions,
+    ctx: &ReportContext,
+) -> Result<(RunEvaluation, PathBuf)> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let ev = evaluate_run(run, out, opts)?;
+    write_figures(out, &ev)?;
+    let report = write_report(out, &ev, ctx)?;
+    Ok((ev, report))
+}
+
+/// The summary as a plain-text table (stdout of `evaluate`).
+pub fn table(s: &Summary) -> String {
+    let mut t = format!(
+        "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11}\n",
+        "combo", "seeds", "MACE", "R2 (mean)", "TARP |dev|", "contraction"
+    );
+    let pm = |m: f64, sd: f64, p: usize| {
+        if sd.is_finite() {
+            format!("{m:.p$}±{sd:.p$}")
+        } else {
+            format!("{m:.p$}")
+        }
+    };
+    for c in &s.combos {
+        t.push_str(&format!(
+            "{:<14} {:>5} {:>17} {:>15} {:>13} {:>11.3}\n",
+            c.combo,
+            c.seeds,
+            pm(c.mace_mean, c.mace_std, 4),
+            pm(c.r2_mean, c.r2_std, 3),
+            pm(c.tarp_mean, c.tarp_std, 3),
+            c.contraction
+        ));
+    }
+    if let Some(first) = s.combos.first() {
+        t.push_str("\nMACE / R2 per biomarker (mean over seeds)\n");
+        t.push_str(&format!("{:<8}", "marker"));
+        for c in &s.combos {
+            t.push_str(&format!(" {:>14}", c.combo));
+        }
+        t.push('\n');
+        for (j, key) in first.biomarkers.iter().enumerate() {
+            t.push_str(&format!("{:<8}", display_name(key)));
+            for c in &s.combos {
+                let b = &c.per_biomarker[j];
+                t.push_str(&format!(" {:>6.4}/{:>7.3}", b.mace_mean, b.r2_mean));
+            }
+            t.push('\n');
+        }
+    }
+    t
 }

@@ -26,9 +26,9 @@ use super::evaluate::{
     EvalOptions, EvalSplit, compute_metrics, read_run_info, run_dataset, sample_chunked,
 };
 use super::metrics;
-use crate::npe::cli::model_dir;
 use crate::npe::data::{Split, load_records_with};
 use crate::npe::measurement::SensorDraw;
+use crate::npe::run::model_dir;
 use crate::npe::{Combo, Posterior};
 use crate::util::rng::Rng;
 use anyhow::{Context, Result, bail};

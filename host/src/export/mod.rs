@@ -35,6 +35,8 @@ pub mod convert;
 pub mod fidelity;
 pub mod guard;
 pub mod lowrank;
+pub mod pipeline;
 
 pub use card::ModelCard;
-pub use cli::{ExportArgs, ExportOptions, export_model};
+pub use cli::ExportArgs;
+pub use pipeline::{ExportOptions, export_model};

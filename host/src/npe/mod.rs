@@ -25,6 +25,7 @@ pub mod measurement;
 pub mod model;
 pub mod plot;
 pub mod posterior;
+pub mod run;
 pub mod scheduler;
 pub mod train;
 

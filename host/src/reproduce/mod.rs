@@ -60,13 +60,13 @@
 use crate::dataset::generate::{GenerateOptions, generate};
 use crate::dataset::manifest::{Job, Manifest};
 use crate::dataset::simulator::simulator_for;
-use crate::eval::cli::evaluate_and_report;
 use crate::eval::evaluate::{EvalOptions, write_json};
+use crate::eval::report::evaluate_and_report;
 use crate::eval::report::{ReportContext, StageTime};
 use crate::export::card::{ModelCard, card_path};
-use crate::export::cli::{ExportOptions, export_model};
 use crate::export::fidelity;
-use crate::npe::cli::{RunModels, default_jobs, model_dir, train_run};
+use crate::export::pipeline::{ExportOptions, export_model};
+use crate::npe::run::{RunModels, default_jobs, model_dir, train_run};
 use crate::npe::{Combo, NpeConfig};
 use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;
@@ -655,7 +655,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let report = crate::eval::report::write_report(&eval_dir, &ev, &ctx)?;
     append_export_section(&report, &card)?;
     append_sensitivity_section(&report, &dataset, &eval_dir)?;
-    print!("{}", crate::eval::cli::table(&ev.summary));
+    print!("{}", crate::eval::report::table(&ev.summary));
     print!("{}", fidelity::table(&card.fidelity));
     for s in &stages.stages {
         println!(

@@ -1,7 +1,6 @@
 //! Why inference refused or failed: the one error type of the inference path, at the
-//! bottom of the module order (error → limits → format → model → kernels →
-//! embed/flow → posterior), so every stage can return it without importing the stage
-//! that assembles them.
+//! bottom of the module order (`crate` docs), so every stage can return it without
+//! importing the stage that assembles them.
 
 use core::fmt;
 

@@ -18,6 +18,12 @@
 //! - `board` (feature `board-qemu`, bare-metal targets only): QEMU `mps2-an386`
 //!   support — semihosting I/O and exit codes, instruction counting with SysTick,
 //!   stack watermark.
+//!
+//! The modules import bottom-up, with no circle: [`error`] → [`limits`] → [`le`] →
+//! [`format`] → [`kernels`] (and [`rng`]) → [`model`] → [`embed`] / [`flow`] →
+//! [`posterior`], with [`verdict`] on [`limits`] alone (`InferError` lives in
+//! [`error`] so every stage can return it; the flow's context capacity is a limit
+//! like the others).
 #![no_std]
 
 #[cfg(feature = "export")]

@@ -3,14 +3,15 @@
 //!
 //! Module map (see `docs/design.md`):
 //! - [`signal_io`]: reading raw signal files (CSV, raw little-endian f32, .npy) at their own rates.
-//! - [`preprocess_cmd`]: the `cardiotwin preprocess` command on top of the shared crate.
+//! - [`commands`]: every command's arguments and the thin function that runs it.
 //! - [`export`]: `cardiotwin export-model` (trained run → `.ctm` + model card).
-//! - [`infer_cmd`]: `cardiotwin infer` (raw recordings + `.ctm` → biomarker posteriors).
+//! - [`infer`]: `cardiotwin infer` (raw recordings + `.ctm` → biomarker posteriors).
+//! - the simulator's modules (`schema`, `sim`, `anatomy`, `circulation`,
+//!   `closedloop`, `util`) are the `cardiotwin-sim` crate's, re-exported.
 
 /// Ranges of the counts and durations given on the command line.
 pub mod arg_limits;
-/// The commands that only parse arguments and call the library: `sim-1d`, `bench`,
-/// `simulate`.
+/// The command layer: clap arguments and thin `run` functions.
 pub mod commands;
 /// Simulation datasets: generation, manifest, shards, info, merge, plots.
 pub mod dataset;
@@ -22,11 +23,9 @@ pub mod eval;
 pub mod export;
 /// `cardiotwin infer`: posterior biomarkers from raw recordings with an exported model,
 /// through the shared preprocessing and the firmware library on the host.
-pub mod infer_cmd;
+pub mod infer;
 /// Neural posterior estimation with burn: CNN embeddings + masked autoregressive flow.
 pub mod npe;
-pub mod preprocess_cmd;
-pub mod quality_cmd;
 /// `cardiotwin reproduce`: dataset → training → evaluation → report in one resumable
 /// command.
 pub mod reproduce;

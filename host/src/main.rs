@@ -14,7 +14,7 @@ struct Cli {
 enum Command {
     /// Run the shared preprocessing (resample to 125 Hz, band-limit, window, scale,
     /// quantise) on a raw signal file, exactly as the wearable does.
-    Preprocess(cardiotwin::preprocess_cmd::Args),
+    Preprocess(cardiotwin::commands::preprocess::Args),
     /// Run a 1D arterial network (openBF YAML) to its periodic steady state and write
     /// the last cycle of every vessel as CSV plus summary.json.
     #[command(name = "sim-1d")]
@@ -25,32 +25,32 @@ enum Command {
     Simulate(cardiotwin::commands::simulate::SimulateArgs),
     /// Simulation datasets: generate, info, plot, sensitivity, merge.
     #[command(subcommand)]
-    Dataset(cardiotwin::dataset::cli::DatasetCommand),
+    Dataset(cardiotwin::commands::dataset::DatasetCommand),
     /// Train neural posterior estimators (CNN embedding + MAF) for signal combinations
     /// and seeds into one run directory (resumable).
-    Train(cardiotwin::npe::cli::TrainArgs),
+    Train(cardiotwin::commands::train::TrainArgs),
     /// Evaluate every model of a training run on its held-out test set: coverage,
     /// MACE, R², interval widths, SBC, TARP, contraction; figures and report.md.
-    Evaluate(cardiotwin::eval::cli::EvaluateArgs),
+    Evaluate(cardiotwin::commands::evaluate::EvaluateArgs),
     /// Ridge regression on the shared crate's pulse features (heart period, amplitudes,
     /// upstroke, harmonics) over a run's own windows and split, beside the posterior's
     /// R²: is a weak cell the signal's information or the estimator?
-    Baseline(cardiotwin::eval::cli::BaselineArgs),
+    Baseline(cardiotwin::commands::evaluate::BaselineArgs),
     /// Another toolkit's estimator (sbi) on one model's exact windows, split and test
     /// cases: export them, then score its draws beside ours.
     #[command(subcommand)]
-    Peer(cardiotwin::eval::cli::PeerCommand),
+    Peer(cardiotwin::commands::evaluate::PeerCommand),
     /// R² and MACE per biomarker against the number of training simulations (nested
     /// subsets, one fixed test set): one resumable run per size, a table and a figure.
     #[command(name = "learning-curve")]
-    LearningCurve(cardiotwin::eval::cli::LearningCurveArgs),
+    LearningCurve(cardiotwin::commands::evaluate::LearningCurveArgs),
     /// R², MACE and interval widths against one sensor perturbation at a time (SNR,
     /// gain, time offset, BCG axis tilt), for the models of one or more runs.
     #[command(name = "sensor-sweep")]
-    SensorSweep(cardiotwin::eval::cli::SensorSweepArgs),
+    SensorSweep(cardiotwin::commands::evaluate::SensorSweepArgs),
     /// False-alarm and detection rates of the signal-quality checks on a dataset's
     /// held-out windows (simulated, through the measurement model, and broken).
-    Quality(cardiotwin::quality_cmd::QualityArgs),
+    Quality(cardiotwin::commands::quality::QualityArgs),
     /// The whole pipeline in one resumable command: dataset → training (7 combinations)
     /// → evaluation → report.
     Reproduce(cardiotwin::reproduce::ReproduceArgs),
@@ -58,11 +58,11 @@ enum Command {
     /// training windows → `NAME.ctm`, plus `NAME.card.json` with provenance, sizes and
     /// the float-vs-quantised fidelity table on the held-out test set.
     #[command(name = "export-model")]
-    ExportModel(cardiotwin::export::ExportArgs),
+    ExportModel(cardiotwin::commands::export::ExportArgs),
     /// Posterior biomarkers (median, 90 % interval, mode) from raw recordings with an
     /// exported `.ctm` model, through the shared preprocessing and the firmware library
     /// on the host (the wearable's code path).
-    Infer(cardiotwin::infer_cmd::InferArgs),
+    Infer(cardiotwin::commands::infer::InferArgs),
 }
 
 /// A closed stdout (`cardiotwin … | head`) ends the process quietly, as it does for
@@ -82,21 +82,21 @@ fn main() -> std::process::ExitCode {
     default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Preprocess(args) => cardiotwin::preprocess_cmd::run(&args),
+        Command::Preprocess(args) => cardiotwin::commands::preprocess::run(&args),
         Command::Sim1d(args) => cardiotwin::commands::sim::run_sim1d(&args),
         Command::Bench(args) => cardiotwin::commands::sim::run_bench(&args),
         Command::Simulate(args) => cardiotwin::commands::simulate::run(&args),
-        Command::Dataset(cmd) => cardiotwin::dataset::cli::run(&cmd),
-        Command::Train(args) => cardiotwin::npe::cli::run(&args),
-        Command::Evaluate(args) => cardiotwin::eval::cli::run(&args),
-        Command::Baseline(args) => cardiotwin::eval::cli::run_baseline(&args),
-        Command::Peer(cmd) => cardiotwin::eval::cli::run_peer(&cmd),
-        Command::LearningCurve(args) => cardiotwin::eval::cli::run_learning_curve(&args),
-        Command::SensorSweep(args) => cardiotwin::eval::cli::run_sensor_sweep(&args),
-        Command::Quality(args) => cardiotwin::quality_cmd::run(&args),
+        Command::Dataset(cmd) => cardiotwin::commands::dataset::run(&cmd),
+        Command::Train(args) => cardiotwin::commands::train::run(&args),
+        Command::Evaluate(args) => cardiotwin::commands::evaluate::run(&args),
+        Command::Baseline(args) => cardiotwin::commands::evaluate::run_baseline(&args),
+        Command::Peer(cmd) => cardiotwin::commands::evaluate::run_peer(&cmd),
+        Command::LearningCurve(args) => cardiotwin::commands::evaluate::run_learning_curve(&args),
+        Command::SensorSweep(args) => cardiotwin::commands::evaluate::run_sensor_sweep(&args),
+        Command::Quality(args) => cardiotwin::commands::quality::run(&args),
         Command::Reproduce(args) => cardiotwin::reproduce::run(&args),
-        Command::ExportModel(args) => cardiotwin::export::cli::run(&args),
-        Command::Infer(args) => cardiotwin::infer_cmd::run(&args),
+        Command::ExportModel(args) => cardiotwin::commands::export::run(&args),
+        Command::Infer(args) => cardiotwin::commands::infer::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -14,7 +14,7 @@ use burn::tensor::Device;
 use cardiotwin::export::calibrate::model_kinds;
 use cardiotwin::export::convert::float_model;
 use cardiotwin::export::pipeline::case_scalars;
-use cardiotwin::infer_cmd::{Recording, infer};
+use cardiotwin::infer::{Recording, infer};
 use cardiotwin::npe::config::{Combo, NpeConfig};
 use cardiotwin::npe::contract::{Amplitude, ApwLevel, InputContract};
 use cardiotwin::npe::data::BiomarkerScaler;
@@ -263,7 +263,7 @@ fn quantised_posterior_follows_the_f32_reference_and_carries_the_preprocessing()
     assert_eq!(model.window_len(), WINDOW_LEN);
     let configs = post.signal_configs().expect("configs");
     assert_eq!(
-        cardiotwin::infer_cmd::model_signals(&model),
+        cardiotwin::infer::model_signals(&model),
         model_kinds(&post).expect("kinds")
     );
     for (i, (_, cfg)) in configs.iter().enumerate() {

@@ -10,7 +10,6 @@
 //! - [`sensitivity`]: which prior parameters each biomarker and signal feature depends on.
 //! - [`cli`]: `cardiotwin dataset …`.
 
-pub mod cli;
 pub mod generate;
 pub mod info;
 pub mod lock;

@@ -25,12 +25,12 @@
 //! - [`cli`]: `cardiotwin evaluate`, `baseline`, `learning-curve` and `sensor-sweep`.
 
 pub mod baseline;
-pub mod cli;
 pub mod evaluate;
 pub mod figures;
 pub mod learning_curve;
 pub mod metrics;
 pub mod peer;
+pub mod quality;
 pub mod report;
 pub mod sensor_sweep;
 

@@ -30,7 +30,6 @@
 pub mod bounds;
 pub mod calibrate;
 pub mod card;
-pub mod cli;
 pub mod convert;
 pub mod fidelity;
 pub mod guard;
@@ -38,5 +37,4 @@ pub mod lowrank;
 pub mod pipeline;
 
 pub use card::ModelCard;
-pub use cli::ExportArgs;
 pub use pipeline::{ExportOptions, export_model};

@@ -12,7 +12,6 @@
 //! - [`posterior`]: [`Posterior`] — sampling, densities, mode, MAP refinement.
 //! - [`cli`]: `cardiotwin train`.
 
-pub mod cli;
 pub mod clip;
 pub mod config;
 pub mod contract;

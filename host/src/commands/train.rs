@@ -1,12 +1,12 @@
-//! `cardiotwin train`: its arguments, and the call into [`super::run`], where the run
+//! `cardiotwin train`: its arguments, and the call into [`crate::npe::run`], where the run
 //! directory's layout is described.
 
-use super::config::{Combo, NpeConfig};
 use crate::dataset::manifest::Job;
+use crate::npe::config::{Combo, NpeConfig};
 use anyhow::{Result, bail};
 use std::path::PathBuf;
 
-use super::run::{RunModels, default_jobs, parse_combo_epochs, train_run_part};
+use crate::npe::run::{RunModels, default_jobs, parse_combo_epochs, train_run_part};
 
 /// Arguments of `cardiotwin train`.
 #[derive(clap::Args, Debug, Clone)]

@@ -1,8 +1,8 @@
-//! `cardiotwin export-model`: its arguments, and the call into [`super::pipeline`].
+//! `cardiotwin export-model`: its arguments, and the call into [`crate::export::pipeline`].
 
-use super::card::card_path;
-use super::fidelity;
-use super::pipeline::{DEVICE_MODEL_BUDGET, ExportOptions, FLASH_BYTES, export_model};
+use crate::export::card::card_path;
+use crate::export::fidelity;
+use crate::export::pipeline::{DEVICE_MODEL_BUDGET, ExportOptions, FLASH_BYTES, export_model};
 use crate::npe::Combo;
 use anyhow::{Context, Result};
 use cardiotwin_firmware::build::QuantizeOptions;

@@ -1,8 +1,8 @@
 //! `cardiotwin dataset generate | info | plot | sensitivity | merge`.
 
-use super::generate::{GenerateOptions, generate};
-use super::manifest::Job;
-use super::simulator::simulator_for;
+use crate::dataset::generate::{GenerateOptions, generate};
+use crate::dataset::manifest::Job;
+use crate::dataset::simulator::simulator_for;
 use anyhow::Result;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -143,33 +143,33 @@ pub fn run(cmd: &DatasetCommand) -> Result<()> {
             }
         }
         DatasetCommand::Info { dir, json } => {
-            let i = super::info::info(dir)?;
+            let i = crate::dataset::info::info(dir)?;
             if *json {
                 println!("{}", serde_json::to_string_pretty(&i)?);
             } else {
-                super::info::print(&i);
+                crate::dataset::info::print(&i);
             }
         }
         DatasetCommand::Plot { dir, out } => {
-            super::plot::plot(dir, out)?;
+            crate::dataset::plot::plot(dir, out)?;
             println!("wrote {}", out.display());
         }
         DatasetCommand::Sensitivity { dir, plot, json } => {
-            let s = super::sensitivity::sensitivity(dir)?;
+            let s = crate::dataset::sensitivity::sensitivity(dir)?;
             if let Some(png) = plot {
-                super::plot::sensitivity_heatmap(&s, png)?;
+                crate::dataset::plot::sensitivity_heatmap(&s, png)?;
             }
             if *json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
-                super::sensitivity::print(&s);
+                crate::dataset::sensitivity::print(&s);
                 if let Some(png) = plot {
                     println!("wrote {}", png.display());
                 }
             }
         }
         DatasetCommand::Merge { inputs, out, json } => {
-            let s = super::merge::merge(inputs, out)?;
+            let s = crate::dataset::merge::merge(inputs, out)?;
             if *json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {

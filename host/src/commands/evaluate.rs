@@ -1,8 +1,8 @@
 //! `cardiotwin evaluate`: every (combination, seed) model of a run on its test set.
 
-use super::display_name;
-use super::evaluate::{EvalOptions, EvalSplit};
-use super::report::{ReportContext, evaluate_and_report, table};
+use crate::eval::display_name;
+use crate::eval::evaluate::{EvalOptions, EvalSplit};
+use crate::eval::report::{ReportContext, evaluate_and_report, table};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 
@@ -102,7 +102,7 @@ pub struct BaselineArgs {
 
 /// Runs `cardiotwin baseline`.
 pub fn run_baseline(args: &BaselineArgs) -> Result<()> {
-    let r = super::baseline::regression_baseline(
+    let r = crate::eval::baseline::regression_baseline(
         &args.run,
         args.eval.as_deref(),
         args.dataset.as_deref(),
@@ -114,7 +114,7 @@ pub fn run_baseline(args: &BaselineArgs) -> Result<()> {
     if args.json {
         print!("{json}");
     } else {
-        print!("{}", super::baseline::table(&r));
+        print!("{}", crate::eval::baseline::table(&r));
     }
     Ok(())
 }
@@ -163,24 +163,25 @@ pub fn run_learning_curve(args: &LearningCurveArgs) -> Result<()> {
     if let Some(e) = args.max_epochs {
         config.train.max_epochs = e;
     }
-    let curve = super::learning_curve::learning_curve(&super::learning_curve::CurveOptions {
-        dataset: args.dataset.clone(),
-        config,
-        sizes: args.sizes.clone(),
-        combos: crate::npe::Combo::parse_list(&args.combos)?,
-        seeds: args.seeds,
-        jobs: args.jobs.unwrap_or_else(crate::npe::run::default_jobs),
-        eval: EvalOptions {
-            samples: args.samples,
-            progress: !args.quiet,
-            ..EvalOptions::default()
-        },
-        out: args.out.clone(),
-    })?;
+    let curve =
+        crate::eval::learning_curve::learning_curve(&crate::eval::learning_curve::CurveOptions {
+            dataset: args.dataset.clone(),
+            config,
+            sizes: args.sizes.clone(),
+            combos: crate::npe::Combo::parse_list(&args.combos)?,
+            seeds: args.seeds,
+            jobs: args.jobs.unwrap_or_else(crate::npe::run::default_jobs),
+            eval: EvalOptions {
+                samples: args.samples,
+                progress: !args.quiet,
+                ..EvalOptions::default()
+            },
+            out: args.out.clone(),
+        })?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&curve)?);
     } else {
-        print!("{}", super::learning_curve::markdown(&curve));
+        print!("{}", crate::eval::learning_curve::markdown(&curve));
         println!(
             "\nfigure: {}",
             args.out.join("learning_curve.png").display()
@@ -227,7 +228,7 @@ pub struct SensorSweepArgs {
 
 /// Runs `cardiotwin sensor-sweep`.
 pub fn run_sensor_sweep(args: &SensorSweepArgs) -> Result<()> {
-    use super::sensor_sweep::{Axis, SweepOptions, markdown, sensor_sweep};
+    use crate::eval::sensor_sweep::{Axis, SweepOptions, markdown, sensor_sweep};
     let runs = args
         .runs
         .iter()
@@ -332,7 +333,8 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
         PeerCommand::Windows(a) => {
             let combo = crate::npe::Combo::parse(&a.combo)?;
             let dir = crate::npe::run::model_dir(&a.run, &combo, 0);
-            let meta = super::peer::export_windows(&a.run, &dir, &a.out, a.train_draws, a.seed)?;
+            let meta =
+                crate::eval::peer::export_windows(&a.run, &dir, &a.out, a.train_draws, a.seed)?;
             eprintln!(
                 "peer windows: {} ({}), train {} rows, val {}, test {} -> {}",
                 meta.combo,
@@ -354,15 +356,15 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| a.windows.join("log_prob.npy"));
             let opts = EvalOptions::default();
-            let m = super::peer::evaluate_peer(&a.windows, &samples, &log_prob, &opts)?;
+            let m = crate::eval::peer::evaluate_peer(&a.windows, &samples, &log_prob, &opts)?;
             let out = a
                 .out
                 .clone()
                 .unwrap_or_else(|| a.windows.join("peer_metrics.json"));
-            super::evaluate::write_json(&out, &m)?;
+            crate::eval::evaluate::write_json(&out, &m)?;
             let ours = match &a.ours {
                 Some(dir) => {
-                    let meta: super::peer::PeerMeta = serde_json::from_slice(
+                    let meta: crate::eval::peer::PeerMeta = serde_json::from_slice(
                         &std::fs::read(a.windows.join("meta.json")).with_context(|| {
                             format!("cannot read {}/meta.json", a.windows.display())
                         })?,
@@ -370,7 +372,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                     let path = dir.join(&meta.combo).join("seed0").join("metrics.json");
                     let text = std::fs::read(&path)
                         .with_context(|| format!("cannot read {}", path.display()))?;
-                    let mm: super::evaluate::ModelMetrics = serde_json::from_slice(&text)
+                    let mm: crate::eval::evaluate::ModelMetrics = serde_json::from_slice(&text)
                         .with_context(|| format!("{}", path.display()))?;
                     Some(mm.metrics)
                 }
@@ -388,7 +390,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                 "biomarker", "R2 peer", "R2 ours", "MACE peer", "MACE ours"
             );
             for (j, name) in m.biomarkers.iter().enumerate() {
-                let o = |f: &dyn Fn(&super::evaluate::Metrics) -> f64| {
+                let o = |f: &dyn Fn(&crate::eval::evaluate::Metrics) -> f64| {
                     ours.as_ref()
                         .map_or("-".to_string(), |x| format!("{:.3}", f(x)))
                 };

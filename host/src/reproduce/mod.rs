@@ -29,30 +29,10 @@
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
 //! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `device` config as `quick`, ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores); `--config paper` for the paper's network | 1 | 1000 |
 //!
-//! Since the `device` configuration trains through the measurement model (format 4),
-//! `quick` took 1,446 s on 2 cores shared with other work: dataset 400 s, training
-//! 977 s (1909 s of single-thread epochs; ppg+apw+bcg 8.6 s per epoch), evaluation
-//! 19 s, export 50 s (with the guard's fit). Before it, on 2 idle cores
-//! (simulator version 3, 1048 s in all): the
-//! dataset 303 s (6.61 simulations/s, none failing); training 677 s for the 7
-//! device-size models (ppg+apw+bcg 100 epochs at 6.0 s each, the others 40), two at a
-//! time on one thread each (1317 s of single-thread epochs); evaluation 20 s; the export
-//! with its 300-draw float-vs-quantised check 49 s; the sensitivity section a few
-//! seconds. The previous measurement (simulator version 2, another machine) was 771 s:
-//! dataset 345 s, training 385 s (742 s of epochs, 3.4 s per epoch of ppg+apw+bcg). Here
-//! version 2's binary takes 6.4 s per epoch of ppg+apw+bcg on version 3's dataset, and
-//! one binary trains 400-simulation datasets of both versions equally fast (0.88 s per
-//! epoch on version 3's, 1.29 on version 2's), so the training difference is the
-//! machine's; the simulator's dataset is 12 % faster. (The
-//! paper-size models took 1169 s of epochs and 121 s of evaluation on an earlier
-//! dataset, for the same accuracy.)
-//! `paper`: 10,000 `fast` simulations (4.2 per second on 2 idle cores: ~40 min) and 7
-//! `device`-size models of ≤ 100 epochs at 8,000 training records (measured epochs, two
-//! jobs at once: ppg+apw+bcg 20.7 s, ppg 7.6 s; ≈ 86 s of single-thread epochs per
-//! epoch of all seven, so ~75 min of two-core training), then 1000 draws on each of the
-//! 1000 test cases and the export (fidelity at 300 draws): ≈ 2 h 5 min estimated, not
-//! yet measured end to end (`docs/notes/paper-scale-plan.md`). With `--config paper --seeds 3` (the paper's network, ≤ 5000 epochs × 21
-//! models) it is days on 2 cores: a bigger machine's job (`--jobs`).
+//! Measured stage times of both presets, and the history of those measurements, are
+//! in `docs/results.md` ("What the main job does and what it costs", "The paper's
+//! scale"). With `--config paper --seeds 3` (the paper's network, ≤ 5000 epochs × 21
+//! models) the command is days on 2 cores: a bigger machine's job (`--jobs`).
 //!
 //! `--jobs` sets the dataset workers only; training runs one model per core, each on
 //! its own single-thread pool; sampling uses burn's CPU backend threads.

@@ -61,9 +61,36 @@ pub fn log_seconds(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// `--shard K/M` (0-based K < M): this task's part of a job array, for `dataset
+/// generate` and `train` alike.
+pub fn job_part(s: &str) -> Result<crate::dataset::manifest::Job, String> {
+    let (k, m) = s
+        .split_once('/')
+        .ok_or_else(|| format!("'{s}' is not K/M"))?;
+    let index = k
+        .parse::<u64>()
+        .map_err(|_| format!("'{k}' in --shard is not a number"))?;
+    let count = m
+        .parse::<u64>()
+        .map_err(|_| format!("'{m}' in --shard is not a number"))?;
+    if count == 0 || index >= count {
+        return Err(format!("--shard {s}: need 0 <= K < M"));
+    }
+    Ok(crate::dataset::manifest::Job { index, count })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shard_parse_refuses_bad_parts() {
+        use crate::dataset::manifest::Job;
+        assert_eq!(job_part("2/7"), Ok(Job { index: 2, count: 7 }));
+        for bad in ["7/7", "0/0", "1", "a/2", "1/b"] {
+            assert!(job_part(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn log_seconds_takes_only_finite_durations_in_range() {

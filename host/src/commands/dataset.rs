@@ -76,7 +76,7 @@ pub struct GenerateArgs {
     #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// This job's part of a job array, K/M (0-based K): shards i with i % M == K.
-    #[arg(long, value_parser = parse_job, default_value = "0/1")]
+    #[arg(long, value_parser = crate::arg_limits::job_part, default_value = "0/1")]
     pub shard: Job,
     /// Simulations per shard file.
     #[arg(long, default_value_t = 256)]
@@ -87,22 +87,6 @@ pub struct GenerateArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-fn parse_job(s: &str) -> Result<Job, String> {
-    let (k, m) = s
-        .split_once('/')
-        .ok_or_else(|| format!("'{s}' is not K/M"))?;
-    let index = k
-        .parse::<u64>()
-        .map_err(|_| format!("'{k}' in --shard is not a number"))?;
-    let count = m
-        .parse::<u64>()
-        .map_err(|_| format!("'{m}' in --shard is not a number"))?;
-    if count == 0 || index >= count {
-        return Err(format!("--shard {s}: need 0 <= K < M"));
-    }
-    Ok(Job { index, count })
 }
 
 /// Runs a dataset command.

@@ -44,24 +44,8 @@ pub struct TrainArgs {
     /// This task's part of a job array, K/M (0-based K): the models i with i % M == K,
     /// counting combination by combination and seed by seed in the order of the report.
     /// Every task writes the same run-level files into the shared `--out`.
-    #[arg(long, value_parser = parse_shard, default_value = "0/1")]
+    #[arg(long, value_parser = crate::arg_limits::job_part, default_value = "0/1")]
     pub shard: Job,
-}
-
-fn parse_shard(s: &str) -> Result<Job, String> {
-    let (k, m) = s
-        .split_once('/')
-        .ok_or_else(|| format!("'{s}' is not K/M"))?;
-    let index = k
-        .parse::<u64>()
-        .map_err(|_| format!("'{k}' in --shard is not a number"))?;
-    let count = m
-        .parse::<u64>()
-        .map_err(|_| format!("'{m}' in --shard is not a number"))?;
-    if count == 0 || index >= count {
-        return Err(format!("--shard {s}: need 0 <= K < M"));
-    }
-    Ok(Job { index, count })
 }
 
 /// Runs `cardiotwin train`.
@@ -106,17 +90,4 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     println!("run directory: {}", args.out.display());
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shard_parse_refuses_bad_parts() {
-        assert_eq!(parse_shard("2/7"), Ok(Job { index: 2, count: 7 }));
-        for bad in ["7/7", "0/0", "1", "a/2", "1/b"] {
-            assert!(parse_shard(bad).is_err(), "{bad}");
-        }
-    }
 }

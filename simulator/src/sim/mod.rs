@@ -1,7 +1,8 @@
 //! 1D arterial network solver (paper §II.A; `docs/design.md`, Simulator).
 //!
 //! openBF-like layout, one file per concern:
-//! - [`vessel`]: state (A, Q) per vessel, tube laws, friction, taper, the Lax–Wendroff kernel;
+//! - [`vessel`]: one vessel's state (A, Q), with its tube law, Lax–Wendroff step and end
+//!   characteristics in files of their own;
 //! - [`junction`]: n-way junctions by Newton on mass and pressure continuity;
 //! - [`boundary`]: prescribed/coupled inlet ([`boundary::InletCoupling`]) and Windkessel outlets;
 //! - [`solver`]: the assembled [`solver::Network`] and its time step (fixed or CFL);

@@ -11,8 +11,8 @@ use crate::kernels::conv::{
     Coeffs, Prepared, conv_at, conv_at_dsp, conv_k3c1_pair, dsp_shape, is_k3c1, prepare_w16,
     widen_patch,
 };
+use crate::kernels::conv_dsp::PatchBuf;
 use crate::kernels::dense::dot_i8_i16;
-use crate::kernels::dsp::PatchBuf;
 use crate::kernels::requant::requant_i16;
 use crate::limits::*;
 use crate::model::{Model, Stage, cnn_plan, conv_out_len};

@@ -20,10 +20,10 @@
 use crate::error::InferError;
 use crate::format::{Made, MadeLayer};
 use crate::kernels::dense::{dot_i8, dot_i8_i16};
-use crate::kernels::dsp::{
+use crate::kernels::fastmath;
+use crate::kernels::made::{
     BlockRun, LANE_UNITS, LANES, LaneBuf, UnitRec, dot_made, dot4_lanes2, lane_index, lanes_run,
 };
-use crate::kernels::fastmath;
 use crate::kernels::requant::{requant, requant_fast};
 use crate::limits::*;
 use crate::model::Model;

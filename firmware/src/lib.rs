@@ -11,7 +11,7 @@
 //! - [`rng`]: the seeded PRNG and Gaussian draws (same bits on host and device).
 //! - [`verdict`]: the out-of-distribution verdict (signal quality of every window,
 //!   heart-rate agreement, the embedding guard), as `infer` gives it on the host.
-//! - [`build`] (feature `export`, std): the f32 model description, quantisation to
+//! - [`export`] (feature `export`, std): the f32 model description, quantisation to
 //!   `.ctm` bytes and the f32 reference posterior.
 //! - [`demo`]: the built-in demo record and the constants the board demo uses, so
 //!   host tests can recompute what the board prints.
@@ -46,7 +46,7 @@ pub mod rng;
 pub mod verdict;
 
 #[cfg(feature = "export")]
-pub mod build;
+pub mod export;
 
 #[cfg(all(feature = "board-qemu", target_os = "none"))]
 pub mod board;

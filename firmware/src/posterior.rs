@@ -575,15 +575,15 @@ impl<'a> Model<'a> {
         // A rejected row is marked by a NaN log density until a draw inside lands.
         let mut missing = mark_outside(samples, log_q, d, bounds);
         let mut drawn = n;
-        let mut row = [0.0f32; crate::kernels::dsp::LANES * MAX_DIM];
-        let mut lq = [0.0f32; crate::kernels::dsp::LANES];
+        let mut row = [0.0f32; crate::kernels::made::LANES * MAX_DIM];
+        let mut lq = [0.0f32; crate::kernels::made::LANES];
         while missing > 0 {
             let mut k = 0;
             while k < n {
                 // The next (up to LANES) rejected rows, drawn as one batch.
-                let mut at = [0usize; crate::kernels::dsp::LANES];
+                let mut at = [0usize; crate::kernels::made::LANES];
                 let mut m = 0;
-                while k < n && m < crate::kernels::dsp::LANES {
+                while k < n && m < crate::kernels::made::LANES {
                     if log_q.get(k).is_some_and(|v| v.is_nan()) {
                         at[m] = k;
                         m += 1;

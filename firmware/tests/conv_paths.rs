@@ -3,7 +3,7 @@
 use cardiotwin_firmware::embed::conv_layer;
 use cardiotwin_firmware::format::{Conv, Requant};
 use cardiotwin_firmware::kernels::Path;
-use cardiotwin_firmware::kernels::dsp::PatchBuf;
+use cardiotwin_firmware::kernels::conv_dsp::PatchBuf;
 use cardiotwin_firmware::le::Le;
 use cardiotwin_firmware::rng::Rng;
 

@@ -10,7 +10,7 @@
 //! - The loader refuses broken extensions with the field and the rule.
 #![cfg(feature = "export")]
 
-use cardiotwin_firmware::build::{self, QuantizeOptions, synthetic};
+use cardiotwin_firmware::export::{self, QuantizeOptions, synthetic};
 use cardiotwin_firmware::format::{self, Extension, InputConditioning, Record};
 use cardiotwin_firmware::model::parse_payload_v;
 use cardiotwin_firmware::{InferError, LoadError, Scratch, demo, load, summarize};
@@ -24,10 +24,10 @@ fn conditioned() -> synthetic::SyntheticSpec {
     }
 }
 
-fn quantised(spec: &synthetic::SyntheticSpec, seed: u64) -> (build::FloatModel, Vec<u8>) {
+fn quantised(spec: &synthetic::SyntheticSpec, seed: u64) -> (export::FloatModel, Vec<u8>) {
     let fm = synthetic::model(spec, seed);
     let cal = synthetic::calibration(&fm, 16, seed + 1);
-    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let bytes = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     (fm, bytes)
 }
 
@@ -71,7 +71,7 @@ fn the_quantised_posterior_with_scalars_follows_the_f32_reference() {
         let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
         let sc = synthetic::scalars(&fm, 900 + case);
         let (ft, fl) =
-            build::float_posterior_scalars(&fm, &refs, &sc, n, case).expect("float posterior");
+            export::float_posterior_scalars(&fm, &refs, &sc, n, case).expect("float posterior");
         m.posterior_scalars(&refs, &sc, n, case, &mut s, &mut th, &mut lq)
             .expect("quantised posterior");
         let fs = summarize(&ft, &fl, n, spec.dim).expect("f32 summaries");
@@ -295,7 +295,7 @@ fn draws_stay_inside_the_bounds_and_the_acceptance_is_reported() {
     let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
     // Bounds at the 5–95 % quantiles of the unbounded f32 posterior of this case.
     let n = 400;
-    let (free, _) = build::float_posterior(&fm, &refs, n, 1).expect("unbounded");
+    let (free, _) = export::float_posterior(&fm, &refs, n, 1).expect("unbounded");
     fm.bounds = (0..spec.dim)
         .map(|j| {
             let mut v: Vec<f32> = (0..n).map(|k| free[k * spec.dim + j]).collect();
@@ -304,7 +304,7 @@ fn draws_stay_inside_the_bounds_and_the_acceptance_is_reported() {
         })
         .collect();
     let cal = synthetic::calibration(&fm, 16, 14);
-    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let bytes = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     assert_eq!(version(&bytes), 4);
     let m = load(&bytes).expect("load");
     assert_eq!((m.bounds().len(), m.scalars()), (spec.dim, 0));
@@ -334,12 +334,12 @@ fn draws_stay_inside_the_bounds_and_the_acceptance_is_reported() {
     );
     // 10 % outside per biomarker, 5 biomarkers, correlated: between 0.59 and 0.9.
     assert!((0.4..0.95).contains(&rate), "acceptance {rate}");
-    let (ft, _) = build::float_posterior(&fm, &refs, n, 3).expect("f32 bounded");
+    let (ft, _) = export::float_posterior(&fm, &refs, n, 3).expect("f32 bounded");
     assert!(inside(&ft));
     // Far outside: a named error after the capped number of draws.
     fm.bounds[0] = [1e6, 2e6];
     let cal = synthetic::calibration(&fm, 16, 14);
-    let far = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let far = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     let m = load(&far).expect("load");
     let e = m.posterior(&refs, n, 3, &mut s, &mut th, &mut lq);
     assert_eq!(
@@ -350,8 +350,8 @@ fn draws_stay_inside_the_bounds_and_the_acceptance_is_reported() {
         })
     );
     assert!(matches!(
-        build::float_posterior(&fm, &refs, n, 3),
-        Err(build::BuildError::Infer(InferError::OutsideBounds { .. }))
+        export::float_posterior(&fm, &refs, n, 3),
+        Err(export::BuildError::Infer(InferError::OutsideBounds { .. }))
     ));
     // Without bounds nothing changes: one round, the plain draws.
     fm.bounds.clear();
@@ -369,7 +369,7 @@ fn broken_bounds_are_named_errors() {
     let mut fm = synthetic::model(&spec, 13);
     fm.bounds = vec![[0.0, 1.0]; spec.dim];
     let cal = synthetic::calibration(&fm, 8, 14);
-    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let bytes = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     let payload = &bytes[format::HEADER_LEN..];
     let ext_bounds = |b: Vec<format::Bound>| Extension {
         records: heapless::Vec::from_slice(&[Record::Bounds(
@@ -433,12 +433,12 @@ fn the_guard_measures_the_distance_the_exporter_set_its_threshold_on() {
     let held: Vec<Vec<f32>> = (0..200)
         .map(|c| context(&m, &synthetic::windows(spec.signals, 5000 + c), &mut s))
         .collect();
-    let g = build::fit_guard(&train, 1e-3).expect("fit");
-    let d: Vec<f32> = held.iter().map(|x| build::guard_distance(&g, x)).collect();
-    let g = build::with_threshold(g, &d, 0.05).expect("threshold");
+    let g = export::fit_guard(&train, 1e-3).expect("fit");
+    let d: Vec<f32> = held.iter().map(|x| export::guard_distance(&g, x)).collect();
+    let g = export::with_threshold(g, &d, 0.05).expect("threshold");
     fm.guard = Some(g.clone());
     let cal = synthetic::calibration(&fm, 16, 18);
-    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let bytes = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     assert_eq!(version(&bytes), 4);
     let m = load(&bytes).expect("load guarded");
     assert_eq!(m.guard().map(|g| g.threshold), Some(g.threshold));
@@ -448,7 +448,7 @@ fn the_guard_measures_the_distance_the_exporter_set_its_threshold_on() {
         let w = synthetic::windows(spec.signals, 9000 + c);
         let x = context(&m, &w, &mut s);
         let dev = m.context_distance(&s).expect("distance").expect("guarded");
-        assert_eq!(dev.to_bits(), build::guard_distance(&g, &x).to_bits());
+        assert_eq!(dev.to_bits(), export::guard_distance(&g, &x).to_bits());
         fired += usize::from(dev > g.threshold);
     }
     println!("guard on genuine synthetic windows: {fired} of 100 fired (threshold at 5 %)");
@@ -474,5 +474,5 @@ fn the_guard_measures_the_distance_the_exporter_set_its_threshold_on() {
     if let Some(g) = bad.guard.as_mut() {
         g.threshold = f32::NAN;
     }
-    assert!(build::quantize(&bad, &cal, &QuantizeOptions::default()).is_err());
+    assert!(export::quantize(&bad, &cal, &QuantizeOptions::default()).is_err());
 }

@@ -5,7 +5,7 @@
 //! every model that still loads must also run inference without panicking.
 #![cfg(feature = "export")]
 
-use cardiotwin_firmware::build::{self, QuantizeOptions, synthetic};
+use cardiotwin_firmware::export::{self, QuantizeOptions, synthetic};
 use cardiotwin_firmware::format::{HEADER_LEN, header};
 use cardiotwin_firmware::rng::Rng;
 use cardiotwin_firmware::{Scratch, load};
@@ -15,7 +15,7 @@ fn valid() -> Vec<u8> {
     spec.signals = 1;
     let fm = synthetic::model(&spec, 4);
     let cal = synthetic::calibration(&fm, 4, 5);
-    build::quantize(&fm, &cal, &QuantizeOptions::default()).unwrap()
+    export::quantize(&fm, &cal, &QuantizeOptions::default()).unwrap()
 }
 
 fn mutate(rng: &mut Rng, p: &mut Vec<u8>) {

@@ -3,15 +3,15 @@
 //! quantised posterior close to the f32 reference.
 #![cfg(feature = "export")]
 
-use cardiotwin_firmware::build::{self, QuantizeOptions, synthetic};
+use cardiotwin_firmware::export::{self, QuantizeOptions, synthetic};
 use cardiotwin_firmware::flow::Sampler;
 use cardiotwin_firmware::kernels::Path;
 use cardiotwin_firmware::{Scratch, load, summarize};
 
-fn model_bytes(spec: &synthetic::SyntheticSpec, seed: u64) -> (build::FloatModel, Vec<u8>) {
+fn model_bytes(spec: &synthetic::SyntheticSpec, seed: u64) -> (export::FloatModel, Vec<u8>) {
     let fm = synthetic::model(spec, seed);
     let cal = synthetic::calibration(&fm, 16, seed + 1);
-    let bytes = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let bytes = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     (fm, bytes)
 }
 
@@ -104,7 +104,7 @@ fn quantised_posterior_is_close_to_the_f32_reference() {
     for case in 0..3u64 {
         let w = synthetic::windows(spec.signals, 100 + case);
         let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
-        let (ft, fl) = build::float_posterior(&fm, &refs, n, case).expect("float");
+        let (ft, fl) = export::float_posterior(&fm, &refs, n, case).expect("float");
         let (qt, ql) = draw(&bytes, &w, n, case, Path::DEFAULT, Sampler::OnePass);
         let fs = summarize(&ft, &fl, n, spec.dim).unwrap();
         let qs = summarize(&qt, &ql, n, spec.dim).unwrap();
@@ -133,13 +133,13 @@ fn with_and_without(
     spec: &synthetic::SyntheticSpec,
     seed: u64,
     set: fn(&mut QuantizeOptions, bool),
-) -> (build::FloatModel, Vec<u8>, Vec<u8>) {
+) -> (export::FloatModel, Vec<u8>, Vec<u8>) {
     let fm = synthetic::model(spec, seed);
     let cal = synthetic::calibration(&fm, 32, seed + 1);
     let quant = |on| {
         let mut o = QuantizeOptions::default();
         set(&mut o, on);
-        build::quantize(&fm, &cal, &o).expect("quantize")
+        export::quantize(&fm, &cal, &o).expect("quantize")
     };
     let (with, without) = (quant(true), quant(false));
     (fm, with, without)
@@ -158,7 +158,7 @@ fn bias_correction_lowers_the_draws_systematic_error() {
     for case in 0..6u64 {
         let w = synthetic::windows(spec.signals, 300 + case);
         let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
-        let (ft, fl) = build::float_posterior(&fm, &refs, n, case).expect("float");
+        let (ft, fl) = export::float_posterior(&fm, &refs, n, case).expect("float");
         let fs = summarize(&ft, &fl, n, spec.dim).unwrap();
         for (k, bytes) in [&with, &without].into_iter().enumerate() {
             let (qt, _) = draw(bytes, &w, n, case, Path::DEFAULT, Sampler::OnePass);
@@ -200,7 +200,7 @@ fn error_compensation_lowers_the_cnn_feature_error() {
         for case in 0..8u64 {
             let w = synthetic::windows(spec.signals, 500 + case);
             let refs: Vec<&[f32]> = w.iter().map(|v| v.as_slice()).collect();
-            let f = build::float_features(&fm, &refs).expect("f32 features");
+            let f = export::float_features(&fm, &refs).expect("f32 features");
             m.embed(&refs, &mut s).expect("embed");
             let q = s.features();
             let (mut host0, mut fw0) = (0, 0);

@@ -14,7 +14,8 @@
 //! hold for (almost) any seed, and a wrong metric (e.g. a one-sided interval, swapped
 //! tails, a rank off by the sample count) breaks them.
 
-use cardiotwin::eval::evaluate::{EvalOptions, compute_metrics};
+use cardiotwin::eval::evaluate::EvalOptions;
+use cardiotwin::eval::metrics::compute_metrics;
 use cardiotwin::eval::metrics::{
     self, BIMODALITY_THRESHOLD, LEVELS, bimodality_coefficient, chi_square_uniform, coverage,
     gamma_q, interval_widths, mace, quantile_sorted, r2, r2_pearson, rank_histogram, sbc_ranks,
@@ -356,7 +357,7 @@ fn compute_metrics_bundles_the_pieces() {
         &[1.0; D],
         &names,
         &names,
-        &EvalOptions::default(),
+        &EvalOptions::default().metric_options(),
     );
     assert_eq!(m.coverage.len(), D);
     assert!(m.mace_overall < 0.025);
@@ -383,11 +384,11 @@ fn compute_metrics_bundles_the_pieces() {
         &[1.0, 0.0, 1.0],
         &names,
         &names,
-        &EvalOptions::default(),
+        &EvalOptions::default().metric_options(),
     );
     assert!(m.mace[1].is_nan() && m.mace_overall.is_finite());
     let json = serde_json::to_string(&m).expect("serialise");
-    let back: cardiotwin::eval::evaluate::Metrics = serde_json::from_str(&json).expect("parse");
+    let back: cardiotwin::eval::metrics::Metrics = serde_json::from_str(&json).expect("parse");
     assert!(back.mace[1].is_nan());
     assert_eq!(back.coverage, m.coverage);
 }

@@ -14,8 +14,8 @@
 
 use cardiotwin::export::lowrank::factorise;
 use cardiotwin::util::rng::Rng;
-use cardiotwin_firmware::build::synthetic::{self, SyntheticSpec};
-use cardiotwin_firmware::build::{self, FloatDense, FloatModel, QuantizeOptions};
+use cardiotwin_firmware::export::synthetic::{self, SyntheticSpec};
+use cardiotwin_firmware::export::{self, FloatDense, FloatModel, QuantizeOptions};
 
 fn spec_without_projection() -> SyntheticSpec {
     SyntheticSpec {
@@ -170,17 +170,17 @@ fn the_factorised_model_quantises_and_loads_through_the_projection_slot() {
         .iter()
         .map(|c| {
             let w: Vec<&[f32]> = c.iter().map(|v| v.as_slice()).collect();
-            build::float_features(&fm, &w).expect("features")
+            export::float_features(&fm, &w).expect("features")
         })
         .collect();
     assert_eq!(feats[0].len(), fm.flow.transforms[0].context.d_in);
     let fac = factorise(&fm, &feats, 8, 0.0).expect("factorise");
     assert!(fac.info.retained > 0.0 && fac.info.retained < 1.0);
-    let ctm = build::quantize(&fac.model, &cal, &QuantizeOptions::default()).expect("quantize");
+    let ctm = export::quantize(&fac.model, &cal, &QuantizeOptions::default()).expect("quantize");
     let model = cardiotwin_firmware::load(&ctm).expect("load");
     let proj = model.payload().projection.as_ref().expect("projection");
     assert_eq!(proj.weight.bytes().len(), 8 * feats[0].len());
-    let plain = build::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
+    let plain = export::quantize(&fm, &cal, &QuantizeOptions::default()).expect("quantize");
     assert!(
         ctm.len() < plain.len(),
         "{} vs {} bytes",
@@ -188,7 +188,7 @@ fn the_factorised_model_quantises_and_loads_through_the_projection_slot() {
         plain.len()
     );
     let w: Vec<&[f32]> = cal.windows[0].iter().map(|v| v.as_slice()).collect();
-    let (s, _) = build::float_posterior(&fac.model, &w, 4, 1).expect("f32 posterior");
+    let (s, _) = export::float_posterior(&fac.model, &w, 4, 1).expect("f32 posterior");
     assert!(s.iter().all(|v| v.is_finite()));
 }
 

@@ -2,7 +2,7 @@
 //! `FloatModel` → `.ctm` → the firmware library.
 //!
 //! - The conversion is exact: the f32 reference of the firmware crate
-//!   (`build::float_posterior`) reports, for its own draws, the log density the burn
+//!   (`export::float_posterior`) reports, for its own draws, the log density the burn
 //!   model gives them (CNNs, projection, every MADE, permutations, log-scale bound and
 //!   de-standardisation all enter), to ~1e-4.
 //! - The quantised posterior follows the f32 one (same seed, common random numbers).
@@ -23,7 +23,7 @@ use cardiotwin::npe::train::{
 };
 use cardiotwin::npe::{ModelMeta, NpeModel, Observations, Posterior};
 use cardiotwin::util::rng::Rng;
-use cardiotwin_firmware::build::{self, Calibration, FloatModel, QuantizeOptions};
+use cardiotwin_firmware::export::{self, Calibration, FloatModel, QuantizeOptions};
 use cardiotwin_shared::{MODEL_RATE_HZ, WINDOW_LEN};
 
 const TINY: &str = r#"
@@ -190,7 +190,7 @@ fn median_z_error(sc: &BiomarkerScaler, a: &[f32], b: &[f32], n: usize) -> Vec<f
 fn quantised(post: &Posterior, fm: &FloatModel) -> Vec<u8> {
     let obs = observations_with(96, post.meta().signals.len(), post.n_scalars(), 5);
     let cal = calibration(&obs, post.dim());
-    build::quantize(fm, &cal, &QuantizeOptions::default()).expect("quantize")
+    export::quantize(fm, &cal, &QuantizeOptions::default()).expect("quantize")
 }
 
 #[test]
@@ -206,7 +206,7 @@ fn conversion_is_exact_the_f32_reference_has_the_burn_density() {
     let mut worst = 0.0f64;
     let mut spread = 0.0f64;
     for i in 0..obs.n {
-        let (theta, log_q) = build::float_posterior(&fm, &case(&obs, i), n, 1000 + i as u64)
+        let (theta, log_q) = export::float_posterior(&fm, &case(&obs, i), n, 1000 + i as u64)
             .expect("float posterior");
         assert_eq!((theta.len(), log_q.len()), (n * d, n));
         let one = obs.select(&vec![i; n]);
@@ -239,7 +239,7 @@ fn conversion_is_exact_the_f32_reference_has_the_burn_density() {
 
     // A different model gives different densities (the comparison can fail).
     let other = float_model(&posterior("ppg+apw+bcg", 12)).expect("convert other");
-    let (t, lq) = build::float_posterior(&other, &case(&obs, 0), n, 1000).expect("other");
+    let (t, lq) = export::float_posterior(&other, &case(&obs, 0), n, 1000).expect("other");
     let th: Vec<f64> = t.iter().map(|&v| f64::from(v)).collect();
     let burn = post.log_prob(&obs.select(&vec![0; n]), &th).expect("burn");
     let max_diff = lq
@@ -281,7 +281,7 @@ fn quantised_posterior_follows_the_f32_reference_and_carries_the_preprocessing()
     let mut rel = vec![0.0f64; d];
     for i in 0..obs.n {
         let seed = 77 + i as u64;
-        let (ft, _) = build::float_posterior(&fm, &case(&obs, i), n, seed).expect("float");
+        let (ft, _) = export::float_posterior(&fm, &case(&obs, i), n, seed).expect("float");
         let mut qt = vec![0.0f32; n * d];
         let mut ql = vec![0.0f32; n];
         model
@@ -303,8 +303,8 @@ fn quantised_posterior_follows_the_f32_reference_and_carries_the_preprocessing()
         );
     }
     // Different seeds give different draws (the comparison above can fail).
-    let (a, _) = build::float_posterior(&fm, &case(&obs, 0), n, 1).expect("a");
-    let (b, _) = build::float_posterior(&fm, &case(&obs, 0), n, 2).expect("b");
+    let (a, _) = export::float_posterior(&fm, &case(&obs, 0), n, 1).expect("a");
+    let (b, _) = export::float_posterior(&fm, &case(&obs, 0), n, 2).expect("b");
     assert_ne!(a, b);
 }
 
@@ -416,7 +416,7 @@ fn a_contract_model_exports_as_format_4_with_its_scalars() {
     let mut worst = 0.0f64;
     for i in 0..obs.n {
         let (theta, log_q) =
-            build::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 500)
+            export::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 500)
                 .expect("float posterior");
         let th: Vec<f64> = theta.iter().map(|&v| f64::from(v)).collect();
         let burn = post.log_prob(&obs.select(&vec![i; n]), &th).expect("burn");
@@ -429,7 +429,7 @@ fn a_contract_model_exports_as_format_4_with_its_scalars() {
         "f32 reference vs burn with scalars: {worst:e}"
     );
     assert!(
-        build::float_posterior(&fm, &case(&obs, 0), n, 500).is_err(),
+        export::float_posterior(&fm, &case(&obs, 0), n, 500).is_err(),
         "a scalar model without its scalars must be refused"
     );
 
@@ -449,7 +449,7 @@ fn a_contract_model_exports_as_format_4_with_its_scalars() {
     let sc = &post.meta().scaler;
     for i in 0..obs.n {
         let (ft, _) =
-            build::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 9)
+            export::float_posterior_scalars(&fm, &case(&obs, i), case_scalars(&obs, i), n, 9)
                 .expect("float");
         model
             .posterior_scalars(

@@ -2,8 +2,8 @@
 //! the host: the same model bytes and windows give the same posterior bits.
 
 use anyhow::{Result, anyhow};
-use cardiotwin_firmware::build::{self, QuantizeOptions, synthetic};
 use cardiotwin_firmware::demo;
+use cardiotwin_firmware::export::{self, QuantizeOptions, synthetic};
 use cardiotwin_shared::WINDOW_LEN;
 use cardiotwin_shared::pipeline::Preprocessor;
 
@@ -22,7 +22,7 @@ pub fn synthetic_device_model() -> Result<Vec<u8>> {
         *cfg = demo::config(kind).map_err(|e| anyhow!("{e}"))?.0;
     }
     let cal = synthetic::calibration(&fm, 32, SYNTHETIC_SEED + 1);
-    build::quantize(&fm, &cal, &QuantizeOptions::default()).map_err(|e| anyhow!("{e}"))
+    export::quantize(&fm, &cal, &QuantizeOptions::default()).map_err(|e| anyhow!("{e}"))
 }
 
 /// The model the board binaries embed (same rule as `firmware/build.rs`):

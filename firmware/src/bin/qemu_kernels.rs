@@ -12,9 +12,9 @@ use cardiotwin_firmware::embed::conv_layer;
 use cardiotwin_firmware::flow::Sampler;
 use cardiotwin_firmware::format::{Conv, Requant};
 use cardiotwin_firmware::kernels::Path;
-use cardiotwin_firmware::kernels::dsp::{
-    BlockRun, LANE_UNITS, LANES, LaneBuf, PatchBuf, UnitRec, dot_made, dot_made_plain, lane_index,
-    lanes_run,
+use cardiotwin_firmware::kernels::conv_dsp::PatchBuf;
+use cardiotwin_firmware::kernels::made::{
+    BlockRun, LANE_UNITS, LANES, LaneBuf, UnitRec, dot_made, dot_made_plain, lane_index, lanes_run,
 };
 use cardiotwin_firmware::kernels::requant::requant_fast;
 use cardiotwin_firmware::le::Le;

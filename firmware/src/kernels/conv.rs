@@ -5,8 +5,8 @@
 //! copied once per position ([`widen_patch`]), 4 output channels per `SMLAD` loop. Both compute the
 //! same int32 accumulators and the same requantisation.
 
+use super::conv_dsp::{self, PatchBuf};
 use super::dense::dot_i8_i16;
-use super::dsp::{self, PatchBuf};
 use super::requant::{FAST_MIN_SHIFT, requant_relu_i16, requant_split};
 use crate::format::Conv;
 use crate::limits::MAX_CHANNELS;
@@ -52,12 +52,12 @@ pub fn dsp_shape(c: &Conv<'_>) -> Prepared {
     }
 }
 
-/// Widens `c`'s weights into `w16` in the [`dsp::dot4_i16`] layout (values of a
+/// Widens `c`'s weights into `w16` in the [`conv_dsp::dot4_i16`] layout (values of a
 /// block in natural order, zero-padded); `None` if `w16` is too small or the patch
-/// does not fit a [`dsp::PatchBuf`] (the caller then runs the portable kernel).
+/// does not fit a [`conv_dsp::PatchBuf`] (the caller then runs the portable kernel).
 pub fn prepare_w16(c: &Conv<'_>, w16: &mut [i16]) -> Option<Prepared> {
     let sh = dsp_shape(c);
-    if 8 * sh.blocks > dsp::PATCH_BUF_BYTES {
+    if 8 * sh.blocks > conv_dsp::PATCH_BUF_BYTES {
         return None;
     }
     let dst = w16.get_mut(..sh.len())?;
@@ -76,7 +76,7 @@ pub fn prepare_w16(c: &Conv<'_>, w16: &mut [i16]) -> Option<Prepared> {
             break;
         };
         let full = p / 4;
-        dsp::widen_blocks(row, gd, full);
+        conv_dsp::widen_blocks(row, gd, full);
         if let (Some(d), Some(t)) = (gd.get_mut(16 * full..), row.get(4 * full..)) {
             for (d, &v) in d.iter_mut().zip(t) {
                 *d = i16::from(v);
@@ -92,7 +92,7 @@ pub const GROUP_WORDS: usize = 16;
 
 /// Per-channel bias and split requantisation of one layer, decoded once per layer,
 /// packed per group of 4 channels ([`GROUP_WORDS`] words each; the layout the
-/// [`dsp::conv_groups`] loop reads).
+/// [`conv_dsp::conv_groups`] loop reads).
 #[derive(Debug, Clone)]
 pub struct Coeffs {
     pk: [i32; MAX_CHANNELS.div_ceil(4) * GROUP_WORDS],
@@ -253,7 +253,7 @@ pub fn conv_k3c1_pair(
 }
 
 /// Copies a patch into the end of `pb` (zero-padded to `4·blocks`, natural order,
-/// the [`dsp::dot4_i16`] layout); returns the staged patch.
+/// the [`conv_dsp::dot4_i16`] layout); returns the staged patch.
 #[inline]
 pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'p [i16] {
     let n = (4 * blocks).min(pb.0.len());
@@ -261,7 +261,7 @@ pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'
     let dst = pb.0.get_mut(start..).unwrap_or(&mut []);
     let m = patch.len().min(n);
     if let (Some(d), Some(s)) = (dst.get_mut(..m), patch.get(..m)) {
-        dsp::copy_i16(s, d);
+        conv_dsp::copy_i16(s, d);
     }
     if m < n
         && let Some(z) = dst.get_mut(m..)
@@ -273,11 +273,11 @@ pub fn widen_patch<'p>(patch: &[i16], blocks: usize, pb: &'p mut PatchBuf) -> &'
 
 /// DSP form of [`conv_at`] on a patch already widened by [`widen_patch`]: `w16` from
 /// [`prepare_w16`] for this layer. On the M4 all groups (a partial last one included)
-/// run in one [`dsp::conv_groups`] call; elsewhere in Rust.
+/// run in one [`conv_dsp::conv_groups`] call; elsewhere in Rust.
 #[inline]
 pub fn conv_at_dsp(sh: Prepared, k: &Coeffs, w16: &[i16], patch16: &[i16], out: &mut [i16]) {
     let gl = 16 * sh.blocks;
-    if dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, sh.groups) {
+    if conv_dsp::conv_groups(w16, patch16, sh.blocks, &k.pk, out, sh.groups) {
         return;
     }
     for (g, (wg, y)) in w16
@@ -293,7 +293,7 @@ pub fn conv_at_dsp(sh: Prepared, k: &Coeffs, w16: &[i16], patch16: &[i16], out: 
         if let Some(b) = q.get(..4) {
             acc.copy_from_slice(b);
         }
-        dsp::dot4_i16(wg, patch16, sh.blocks, &mut acc);
+        conv_dsp::dot4_i16(wg, patch16, sh.blocks, &mut acc);
         for (ch, v) in y.iter_mut().enumerate() {
             let at = 4 + 3 * ch;
             if let (Some(&a), Some(&[m, rc, s])) = (acc.get(ch), q.get(at..at + 3)) {

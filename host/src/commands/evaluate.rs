@@ -1,8 +1,9 @@
 //! `cardiotwin evaluate`: every (combination, seed) model of a run on its test set.
 
 use crate::eval::display_name;
-use crate::eval::evaluate::{EvalOptions, EvalSplit};
+use crate::eval::evaluate::EvalOptions;
 use crate::eval::report::{ReportContext, evaluate_and_report, table};
+use crate::npe::data::EvalSplit;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 
@@ -361,7 +362,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| a.windows.join("peer_metrics.json"));
-            crate::eval::evaluate::write_json(&out, &m)?;
+            crate::util::write_json(&out, &m)?;
             let ours = match &a.ours {
                 Some(dir) => {
                     let meta: crate::eval::peer::PeerMeta = serde_json::from_slice(
@@ -372,7 +373,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                     let path = dir.join(&meta.combo).join("seed0").join("metrics.json");
                     let text = std::fs::read(&path)
                         .with_context(|| format!("cannot read {}", path.display()))?;
-                    let mm: crate::eval::evaluate::ModelMetrics = serde_json::from_slice(&text)
+                    let mm: crate::eval::cache::ModelMetrics = serde_json::from_slice(&text)
                         .with_context(|| format!("{}", path.display()))?;
                     Some(mm.metrics)
                 }
@@ -390,7 +391,7 @@ pub fn run_peer(cmd: &PeerCommand) -> Result<()> {
                 "biomarker", "R2 peer", "R2 ours", "MACE peer", "MACE ours"
             );
             for (j, name) in m.biomarkers.iter().enumerate() {
-                let o = |f: &dyn Fn(&crate::eval::evaluate::Metrics) -> f64| {
+                let o = |f: &dyn Fn(&crate::eval::metrics::Metrics) -> f64| {
                     ours.as_ref()
                         .map_or("-".to_string(), |x| format!("{:.3}", f(x)))
                 };

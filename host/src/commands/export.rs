@@ -5,7 +5,7 @@ use crate::export::fidelity;
 use crate::export::pipeline::{DEVICE_MODEL_BUDGET, ExportOptions, FLASH_BYTES, export_model};
 use crate::npe::Combo;
 use anyhow::{Context, Result};
-use cardiotwin_firmware::build::QuantizeOptions;
+use cardiotwin_firmware::export::QuantizeOptions;
 use std::path::PathBuf;
 
 /// Arguments of `cardiotwin export-model`.

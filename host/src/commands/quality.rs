@@ -13,8 +13,8 @@ pub struct QualityArgs {
     pub dataset: PathBuf,
     /// Records: `val` (where the thresholds were chosen) or `test` (where their rates
     /// are reported).
-    #[arg(long, value_enum, default_value_t = crate::eval::evaluate::EvalSplit::Test)]
-    pub split: crate::eval::evaluate::EvalSplit,
+    #[arg(long, value_enum, default_value_t = crate::npe::data::EvalSplit::Test)]
+    pub split: crate::npe::data::EvalSplit,
     /// Evaluate only the first N records.
     #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
     pub max_cases: Option<usize>,

@@ -14,9 +14,10 @@
 //! the posterior does not, the information is in the window and the estimator (or its
 //! training) leaves it there.
 
-use super::evaluate::{MetricsByCombo, read_run_info, run_dataset};
+use super::summary::MetricsByCombo;
 use crate::npe::Combo;
 use crate::npe::data::{Split, load_records};
+use crate::npe::run::{read_run_info, run_dataset};
 use anyhow::{Result, bail};
 use cardiotwin_shared::features::{N_FEATURES, pulse_features};
 use cardiotwin_shared::{Affine, SignalKind, WINDOW_LEN};
@@ -77,7 +78,7 @@ pub struct BaselineReport {
 /// The metrics of `eval` (for the posterior's mode and median R²), after checking that it evaluated `test` (the run's test records): an evaluation of another
 /// run or split would be compared silently.
 fn read_npe_r2(eval: &Path, test: &[u64]) -> Result<MetricsByCombo> {
-    let metrics = super::evaluate::read_metrics(eval)?;
+    let metrics = super::summary::read_metrics(eval)?;
     for combo in metrics.keys() {
         let per_model = eval.join(combo).join("seed0").join("metrics.json");
         let evaluated: Option<Vec<u64>> = std::fs::read_to_string(&per_model)

@@ -8,9 +8,11 @@
 //! - [`pair_plot`]: paper Fig. 5 — marginals on the diagonal, draws below it, truth.
 //! - [`tarp_curves`], [`sbc_histograms`]: the extra diagnostics.
 
+use super::cache::ModelMetrics;
 use super::display_name;
-use super::evaluate::{ComboSummary, ModelMetrics, PairPlot, Summary};
+use super::evaluate::PairPlot;
 use super::metrics::{LEVELS, quantile_sorted};
+use super::summary::{ComboSummary, Summary};
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -99,7 +99,7 @@ pub struct CurveOptions {
 
 fn read_points(eval: &Path) -> Result<BTreeMap<String, BTreeMap<String, CurvePoint>>> {
     let finite = |v: f64| v.is_finite().then_some(v);
-    Ok(super::evaluate::read_metrics(eval)?
+    Ok(super::summary::read_metrics(eval)?
         .into_iter()
         .map(|(combo, bios)| {
             let points = bios
@@ -158,7 +158,7 @@ pub fn learning_curve(opts: &CurveOptions) -> Result<LearningCurve> {
             opts.jobs,
         )
         .with_context(|| format!("training at {n} simulations"))?;
-        let info = super::evaluate::read_run_info(&run)?;
+        let info = crate::npe::run::read_run_info(&run)?;
         let eval = run.join("eval");
         std::fs::create_dir_all(&eval)
             .with_context(|| format!("cannot create {}", eval.display()))?;

@@ -16,7 +16,9 @@
 //! - [`tarp`]: expected coverage of random-reference-point regions (Lemos et al. 2023).
 //! - [`contraction`]: 1 − posterior variance / prior variance.
 //! - [`bimodality_coefficient`]: Sarle's coefficient (> 5/9 suggests multimodality).
+//! - [`compute_metrics`]: all of them for one model's draws, as one [`Metrics`].
 
+use super::nan;
 use crate::npe::Samples;
 use crate::util::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -460,4 +462,171 @@ pub fn bimodality_coefficient(v: &[f64]) -> f64 {
     let k0 = m4 / (m2 * m2) - 3.0;
     let k = ((nf + 1.0) * k0 + 6.0) * (nf - 1.0) / ((nf - 2.0) * (nf - 3.0));
     (g * g + 1.0) / (k + 3.0 * (nf - 1.0).powi(2) / ((nf - 2.0) * (nf - 3.0)))
+}
+
+/// The settings [`compute_metrics`] takes from an evaluation.
+#[derive(Debug, Clone, Copy)]
+pub struct MetricOptions {
+    /// SBC histogram bins.
+    pub sbc_bins: usize,
+    /// TARP credibility levels (including 0 and 1).
+    pub tarp_levels: usize,
+    /// TARP reference seed.
+    pub seed: u64,
+}
+
+/// Metrics of one set of posterior draws against truths (model-independent part).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Biomarker keys.
+    pub biomarkers: Vec<String>,
+    /// Units.
+    pub units: Vec<String>,
+    /// Test cases.
+    pub n_test: usize,
+    /// Draws per case.
+    pub n_samples: usize,
+    /// Nominal levels.
+    pub levels: Vec<f64>,
+    /// Empirical coverage `[biomarker][level]`.
+    #[serde(with = "nan::vec2")]
+    pub coverage: Vec<Vec<f64>>,
+    /// MACE per biomarker.
+    #[serde(with = "nan::vec")]
+    pub mace: Vec<f64>,
+    /// sd of |Ĉ(c) − c| over the levels, per biomarker.
+    #[serde(with = "nan::vec")]
+    pub mace_level_sd: Vec<f64>,
+    /// MACE of the coverage averaged over biomarkers (= mean of `mace` only when all
+    /// errors have the same sign; we report the mean of per-biomarker MACE).
+    #[serde(with = "nan")]
+    pub mace_overall: f64,
+    /// Signed mean coverage error per biomarker (mean of Ĉ(c) − c): < 0 over-confident.
+    #[serde(with = "nan::vec")]
+    pub coverage_bias: Vec<f64>,
+    /// Coefficient of determination of the mode, per biomarker.
+    #[serde(with = "nan::vec")]
+    pub r2: Vec<f64>,
+    /// Squared Pearson correlation of mode and truth.
+    #[serde(with = "nan::vec")]
+    pub r2_pearson: Vec<f64>,
+    /// Coefficient of determination of the marginal posterior median, per biomarker:
+    /// a diagnostic beside the paper's mode (the highest-density draw is a noisy point
+    /// estimate where the flow's density is sharply peaked).
+    #[serde(with = "nan::vec")]
+    pub r2_median: Vec<f64>,
+    /// Mean of the finite `r2`.
+    #[serde(with = "nan")]
+    pub r2_overall: f64,
+    /// Mean 90 % interval width per biomarker (units of the biomarker).
+    #[serde(with = "nan::vec")]
+    pub width90_mean: Vec<f64>,
+    /// Median 90 % interval width per biomarker.
+    #[serde(with = "nan::vec")]
+    pub width90_median: Vec<f64>,
+    /// 90 % interval width per biomarker and case `[biomarker][case]`.
+    #[serde(with = "nan::vec2")]
+    pub width90: Vec<Vec<f64>>,
+    /// Posterior mode per case `[case][biomarker]` flat.
+    #[serde(with = "nan::vec")]
+    pub mode: Vec<f64>,
+    /// SBC rank histograms `[biomarker][bin]`.
+    pub sbc_hist: Vec<Vec<u64>>,
+    /// χ² uniformity test of each histogram.
+    pub sbc_chi2: Vec<ChiSquare>,
+    /// TARP expected coverage over all biomarkers jointly.
+    pub tarp: Tarp,
+    /// Posterior contraction per biomarker.
+    #[serde(with = "nan::vec")]
+    pub contraction: Vec<f64>,
+    /// Sarle's bimodality coefficient of each marginal `[biomarker][case]`.
+    #[serde(with = "nan::vec2")]
+    pub bimodality: Vec<Vec<f64>>,
+    /// Fraction of cases whose marginal has a bimodality coefficient above 5/9.
+    #[serde(with = "nan::vec")]
+    pub multimodal_fraction: Vec<f64>,
+    /// Draws with a non-finite value (left out of the marginal quantiles).
+    pub nonfinite_draws: u64,
+}
+
+/// Computes all metrics of `samples` against `truth` (`[obs][dim]`).
+pub fn compute_metrics(
+    samples: &Samples,
+    truth: &[f64],
+    prior_var: &[f64],
+    names: &[String],
+    units: &[String],
+    opts: &MetricOptions,
+) -> Metrics {
+    let d = samples.dim;
+    let n = samples.n_obs;
+    let coverage = self::coverage(samples, truth, &LEVELS);
+    // A biomarker constant over the test set (a toy simulator's) has no calibration
+    // to speak of: its MACE is NaN and it is left out of the overall mean.
+    let constant: Vec<bool> = prior_var.iter().map(|v| v.is_nan() || *v <= 0.0).collect();
+    let mace: Vec<f64> = coverage
+        .iter()
+        .zip(&constant)
+        .map(|(c, k)| if *k { f64::NAN } else { mace(c, &LEVELS) })
+        .collect();
+    let mace_level_sd = coverage.iter().map(|c| mace_level_sd(c, &LEVELS)).collect();
+    let coverage_bias = coverage
+        .iter()
+        .map(|c| c.iter().zip(&LEVELS).map(|(a, b)| a - b).sum::<f64>() / LEVELS.len() as f64)
+        .collect();
+    let mode = samples.mode();
+    let r2 = self::r2(&mode, truth, d);
+    let r2_pearson = self::r2_pearson(&mode, truth, d);
+    let r2_median = self::r2(&self::posterior_median(samples), truth, d);
+    let width90 = self::interval_widths(samples, 0.9);
+    let ranks = self::sbc_ranks(samples, truth);
+    let sbc_hist: Vec<Vec<u64>> = ranks
+        .iter()
+        .map(|r| rank_histogram(r, samples.n_samples, opts.sbc_bins))
+        .collect();
+    let sbc_chi2 = sbc_hist.iter().map(|h| chi_square_uniform(h)).collect();
+    let tarp = self::tarp(samples, truth, opts.tarp_levels, opts.seed);
+    let contraction = self::contraction(samples, prior_var);
+    let mut bimodality = vec![Vec::with_capacity(n); d];
+    for i in 0..n {
+        for (j, col) in bimodality.iter_mut().enumerate() {
+            col.push(bimodality_coefficient(&sorted_marginal(samples, i, j)));
+        }
+    }
+    let multimodal_fraction = bimodality
+        .iter()
+        .map(|c| c.iter().filter(|v| **v > BIMODALITY_THRESHOLD).count() as f64 / n.max(1) as f64)
+        .collect();
+    let nonfinite_draws = samples
+        .theta
+        .chunks_exact(d)
+        .filter(|r| r.iter().any(|v| !v.is_finite()))
+        .count() as u64;
+    Metrics {
+        biomarkers: names.to_vec(),
+        units: units.to_vec(),
+        n_test: n,
+        n_samples: samples.n_samples,
+        levels: LEVELS.to_vec(),
+        mace_overall: mean_sd(&mace).0,
+        r2_overall: mean_sd(&r2).0,
+        width90_mean: width90.iter().map(|w| mean_sd(w).0).collect(),
+        width90_median: width90.iter().map(|w| median(w)).collect(),
+        coverage,
+        mace,
+        mace_level_sd,
+        coverage_bias,
+        r2,
+        r2_pearson,
+        r2_median,
+        width90,
+        mode,
+        sbc_hist,
+        sbc_chi2,
+        tarp,
+        contraction,
+        bimodality,
+        multimodal_fraction,
+        nonfinite_draws,
+    }
 }

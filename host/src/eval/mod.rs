@@ -16,15 +16,22 @@
 //! ```
 //!
 //! - [`metrics`]: the metric functions on posterior draws.
-//! - [`evaluate`]: one model and a whole run; summaries over seeds.
+//! - [`evaluate`]: one model's metrics and a whole run's evaluation;
+//! - [`cache`]: the per-model `metrics.json` and when it is reused;
+//! - [`summary`]: summaries over seeds (`metrics.json`, `summary.json`, `summary.csv`).
 //! - [`figures`]: the PNG figures.
 //! - [`report`]: `report.md` and the paper's numbers ([`report::PaperResults`]).
 //! - [`baseline`]: ridge regression on pulse features beside the posterior (`cardiotwin baseline`).
 //! - [`learning_curve`]: R² and MACE against the number of training simulations.
 //! - [`sensor_sweep`]: R², MACE and widths against one sensor perturbation at a time.
-//! - [`cli`]: `cardiotwin evaluate`, `baseline`, `learning-curve` and `sensor-sweep`.
+//! - [`peer`]: sbi's draws scored beside ours on the same windows (`cardiotwin peer`).
+//! - [`quality`]: how often the signal-quality checks reject simulated windows.
+//!
+//! The commands (`evaluate`, `baseline`, `peer`, `learning-curve`, `sensor-sweep`,
+//! `quality`) are in [`crate::commands`].
 
 pub mod baseline;
+pub mod cache;
 pub mod evaluate;
 pub mod figures;
 pub mod learning_curve;
@@ -33,8 +40,11 @@ pub mod peer;
 pub mod quality;
 pub mod report;
 pub mod sensor_sweep;
+pub mod summary;
 
-pub use evaluate::{EvalOptions, ModelMetrics, RunEvaluation, Summary, evaluate_run};
+pub use cache::ModelMetrics;
+pub use evaluate::{EvalOptions, RunEvaluation, evaluate_run};
+pub use summary::Summary;
 
 /// The five biomarkers of the paper's Figures 3–5.
 pub const FIGURE_BIOMARKERS: [&str; 5] = ["co", "hr", "map", "svr", "lv_ef"];

@@ -18,12 +18,14 @@
 //! model, through a sensor drawn for that copy (seeded); validation and test windows
 //! are the evaluation's (the fixed offset, as simulated).
 
-use super::evaluate::{EvalOptions, compute_metrics, write_json};
+use super::evaluate::EvalOptions;
+use super::metrics::compute_metrics;
 use crate::npe::data::{Split, load_records_with};
 use crate::npe::measurement::{MeasurementKind, draw_all};
 use crate::npe::posterior::{Posterior, Samples};
 use crate::util::npy::{self, Dtype};
 use crate::util::rng::Rng;
+use crate::util::write_json;
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::WINDOW_LEN;
 use serde::{Deserialize, Serialize};
@@ -72,8 +74,8 @@ pub fn export_windows(
     if !(1..=64).contains(&train_draws) {
         bail!("--train-draws must be 1 to 64, got {train_draws}");
     }
-    let info = super::evaluate::read_run_info(run)?;
-    let dataset = super::evaluate::run_dataset(run, &info, None)?;
+    let info = crate::npe::run::read_run_info(run)?;
+    let dataset = crate::npe::run::run_dataset(run, &info, None)?;
     let split = Split::read(&run.join("split.json"))?;
     let post = Posterior::load(model_dir)?;
     let kinds = post.combo().signals().to_vec();
@@ -207,7 +209,7 @@ pub fn evaluate_peer(
     samples: &Path,
     log_prob: &Path,
     opts: &EvalOptions,
-) -> Result<super::evaluate::Metrics> {
+) -> Result<super::metrics::Metrics> {
     let meta: PeerMeta = serde_json::from_slice(
         &std::fs::read(windows.join("meta.json"))
             .with_context(|| format!("cannot read {}/meta.json", windows.display()))?,
@@ -243,7 +245,7 @@ pub fn evaluate_peer(
         &prior_var,
         &meta.biomarkers,
         &meta.units,
-        opts,
+        &opts.metric_options(),
     ))
 }
 

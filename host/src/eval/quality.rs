@@ -38,7 +38,7 @@ pub struct QualityOptions {
     pub dataset: PathBuf,
     /// Records: `val` (where the thresholds were chosen) or `test` (where their rates
     /// are reported).
-    pub split: crate::eval::evaluate::EvalSplit,
+    pub split: crate::npe::data::EvalSplit,
     /// Evaluate only the first N records.
     pub max_cases: Option<usize>,
     /// Sensor seed.
@@ -334,10 +334,7 @@ fn model_rates(
 /// Measures every rate on the validation records of `dataset`.
 pub fn measure(args: &QualityOptions) -> Result<QualityReport> {
     let split = Split::make(&args.dataset, &DataConfig::default())?;
-    let mut wanted = match args.split {
-        crate::eval::evaluate::EvalSplit::Val => split.val.clone(),
-        crate::eval::evaluate::EvalSplit::Test => split.test.clone(),
-    };
+    let mut wanted = split.held_out(args.split).to_vec();
     if let Some(k) = args.max_cases {
         wanted.truncate(k);
     }

@@ -4,10 +4,12 @@
 //! The paper's numbers are `host/data/paper_results.toml` (Tables 2 and 3 of the seed
 //! text, §III), compiled into the binary.
 
-use super::evaluate::{ComboSummary, EvalOptions, EvalSplit, RunEvaluation, Summary, evaluate_run};
+use super::evaluate::{EvalOptions, RunEvaluation, evaluate_run};
 use super::figures::{self, BarMetric, FIG3_PAIRS};
 use super::metrics::{BIMODALITY_THRESHOLD, mean_sd};
+use super::summary::{ComboSummary, Summary};
 use super::{FIGURE_BIOMARKERS, display_name};
+use crate::npe::data::EvalSplit;
 use anyhow::{Context, Result};
 use serde::Deserialize;
 use std::collections::BTreeMap;

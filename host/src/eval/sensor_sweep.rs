@@ -22,13 +22,12 @@
 //! - `tilt`: the BCG sensor's axis tilted from head–foot by the level (degrees) in a
 //!   direction drawn per record; combinations without a BCG skip it.
 
-use super::evaluate::{
-    EvalOptions, EvalSplit, compute_metrics, read_run_info, run_dataset, sample_chunked,
-};
+use super::evaluate::{EvalOptions, sample_chunked};
 use super::metrics;
-use crate::npe::data::{Split, load_records_with};
+use super::metrics::compute_metrics;
+use crate::npe::data::{EvalSplit, Split, load_records_with};
 use crate::npe::measurement::SensorDraw;
-use crate::npe::run::model_dir;
+use crate::npe::run::{model_dir, read_run_info, run_dataset};
 use crate::npe::{Combo, Posterior};
 use crate::util::rng::Rng;
 use anyhow::{Context, Result, bail};
@@ -238,10 +237,7 @@ pub fn sensor_sweep(opts: &SweepOptions) -> Result<SensorSweep> {
         let info = read_run_info(run)?;
         let dataset = run_dataset(run, &info, None)?;
         let split = Split::read(&run.join("split.json"))?;
-        let mut wanted = match opts.split {
-            EvalSplit::Test => split.test.clone(),
-            EvalSplit::Val => split.val.clone(),
-        };
+        let mut wanted = split.held_out(opts.split).to_vec();
         if let Some(k) = opts.max_cases {
             wanted.truncate(k);
         }
@@ -321,7 +317,7 @@ pub fn sensor_sweep(opts: &SweepOptions) -> Result<SensorSweep> {
                         &prior_var,
                         post.biomarker_names(),
                         post.biomarker_units(),
-                        &eval_opts,
+                        &eval_opts.metric_options(),
                     );
                     cells.push(cell(label, combo, axis, level, &m, &prior_sd));
                 }
@@ -336,7 +332,7 @@ pub fn sensor_sweep(opts: &SweepOptions) -> Result<SensorSweep> {
         seed: opts.seed,
         cells,
     };
-    super::evaluate::write_json(&opts.out.join("sensor_sweep.json"), &sweep)?;
+    crate::util::write_json(&opts.out.join("sensor_sweep.json"), &sweep)?;
     crate::util::atomic_write(&opts.out, "sensor_sweep.md", markdown(&sweep).as_bytes())?;
     figure(&sweep, &opts.out.join("sensor_sweep.png"))?;
     Ok(sweep)
@@ -349,7 +345,7 @@ fn cell(
     combo: &Combo,
     axis: Axis,
     level: f64,
-    m: &super::evaluate::Metrics,
+    m: &super::metrics::Metrics,
     prior_sd: &[f64],
 ) -> SweepCell {
     let varies = |j: usize| prior_sd.get(j).is_some_and(|s| *s > 0.0);

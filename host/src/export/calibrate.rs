@@ -23,7 +23,7 @@ use crate::npe::data::{Records, Split, load_records_with};
 use crate::npe::measurement::draw_all;
 use crate::util::rng::Rng;
 use anyhow::{Result, bail};
-use cardiotwin_firmware::build::Calibration;
+use cardiotwin_firmware::export::Calibration;
 use cardiotwin_shared::{SignalKind, WINDOW_LEN};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -60,7 +60,7 @@ pub struct CalibrationInfo {
 /// The calibration data and where it came from.
 #[derive(Debug, Clone)]
 pub struct CalibrationSet {
-    /// What `build::quantize` takes.
+    /// What `export::quantize` takes.
     pub calibration: Calibration,
     /// Provenance.
     pub info: CalibrationInfo,

@@ -73,7 +73,7 @@ pub struct ModelCard {
     pub biomarkers: Vec<BiomarkerEntry>,
     /// Sizes.
     pub sizes: Sizes,
-    /// Quantisation options given to `build::quantize`.
+    /// Quantisation options given to `export::quantize`.
     pub quantisation: serde_json::Value,
     /// Calibration set.
     pub calibration: CalibrationInfo,

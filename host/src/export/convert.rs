@@ -15,7 +15,7 @@ use crate::npe::layers::DenseWeights;
 use crate::npe::made::MadeWeights;
 use crate::npe::{ModelMeta, ModelWeights, Posterior};
 use anyhow::{Result, bail};
-use cardiotwin_firmware::build::{
+use cardiotwin_firmware::export::{
     BiomarkerSpec, FloatCnn, FloatConv, FloatDense, FloatFlow, FloatMade, FloatModel,
 };
 use cardiotwin_shared::{SignalConfig, SignalKind};

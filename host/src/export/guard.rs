@@ -18,7 +18,7 @@ use super::calibrate::{calibration_from_records_as, calibration_set_as};
 use crate::npe::Posterior;
 use crate::npe::data::{Split, load_records_with};
 use anyhow::{Result, bail};
-use cardiotwin_firmware::build::{self, Calibration, GuardSpec};
+use cardiotwin_firmware::export::{self, Calibration, GuardSpec};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -88,7 +88,7 @@ pub fn fit(
         let clean = calibration_set_as(post, dataset, split, cal.windows.len(), cal_seed, false)?;
         train.extend(contexts(ctm, &clean.calibration)?);
     }
-    let g = build::fit_guard(&train, RIDGE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let g = export::fit_guard(&train, RIDGE).map_err(|e| anyhow::anyhow!("{e}"))?;
     if split.val.is_empty() {
         bail!("the run's split has no validation records to set the guard's threshold on");
     }
@@ -100,8 +100,8 @@ pub fn fit(
         let val = calibration_from_records_as(post, &records, &rows, VAL_SEED, s)?;
         held.extend(contexts(ctm, &val.calibration)?);
     }
-    let mut d: Vec<f32> = held.iter().map(|x| build::guard_distance(&g, x)).collect();
-    let g = build::with_threshold(g, &d, FALSE_ALARM).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut d: Vec<f32> = held.iter().map(|x| export::guard_distance(&g, x)).collect();
+    let g = export::with_threshold(g, &d, FALSE_ALARM).map_err(|e| anyhow::anyhow!("{e}"))?;
     d.sort_by(f32::total_cmp);
     let info = GuardInfo {
         context: g.mean.len(),

@@ -39,7 +39,7 @@
 
 use super::fidelity::Fidelity;
 use anyhow::{Result, bail};
-use cardiotwin_firmware::build::{FloatDense, FloatModel};
+use cardiotwin_firmware::export::{FloatDense, FloatModel};
 use cardiotwin_firmware::limits::MAX_CONTEXT;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
@@ -95,7 +95,7 @@ pub struct Factorisation {
 
 /// Factorises the context map of `fm` (which must have no projection) at rank `rank`
 /// from the float CNN `features` of calibration windows (each `p` long, the float
-/// model's layout, as `build::float_features` gives them), with the eigenvalue split
+/// model's layout, as `export::float_features` gives them), with the eigenvalue split
 /// `balance` = β ∈ [0, 1]: `B = diag(λ^{−β/2}) U_rᵀ Y`, `A = U_r diag(λ^{β/2})`.
 /// β = 1 gives unit-variance projection outputs; β = 0 an orthonormal A. See the
 /// module docs.

@@ -5,14 +5,14 @@
 //!
 //! 1. [`convert`]: the burn weights ([`crate::npe::ModelWeights`]) plus the model's
 //!    preprocessing constants and biomarker de-standardisation → the firmware's f32
-//!    description ([`cardiotwin_firmware::build::FloatModel`]). Exact: no rounding.
+//!    description ([`cardiotwin_firmware::export::FloatModel`]). Exact: no rounding.
 //! 2. [`calibrate`]: calibration windows and standardised biomarkers drawn from the
 //!    run's *training* split (never validation or test) at seeded offsets, for the
 //!    int8 activation scales.
-//! 3. `cardiotwin_firmware::build::quantize` (the firmware crate's `export` feature)
+//! 3. `cardiotwin_firmware::export::quantize` (the firmware crate's `export` feature)
 //!    turns both into the `.ctm` bytes.
 //! 4. [`fidelity`]: on the run's held-out test set, the f32 reference posterior
-//!    (`build::float_posterior`) against the quantised one (`load` + `Model::posterior`,
+//!    (`export::float_posterior`) against the quantised one (`load` + `Model::posterior`,
 //!    the code path of the device), with common random numbers; per-biomarker MACE
 //!    and R² of the mode, their differences and the tolerances.
 //! 5. [`card`]: the model card JSON written beside the `.ctm`.

@@ -7,13 +7,13 @@ use super::card::{BiomarkerEntry, CARD_FORMAT, CARD_VERSION, ModelCard, Sizes};
 use super::convert::float_model;
 use super::fidelity::{self, CompareInfo, Draws, Fidelity, case_seed, samples_from_draws};
 use super::lowrank;
-use crate::eval::evaluate::{read_run_info, run_dataset};
 use crate::npe::data::{Split, load_records, read_manifest};
 use crate::npe::run::model_dir;
+use crate::npe::run::{read_run_info, run_dataset};
 use crate::npe::train::files;
 use crate::npe::{Combo, Observations, Posterior};
 use anyhow::{Context, Result, bail};
-use cardiotwin_firmware::build::{self, FloatModel, QuantizeOptions};
+use cardiotwin_firmware::export::{self, FloatModel, QuantizeOptions};
 use cardiotwin_shared::WINDOW_LEN;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -98,7 +98,7 @@ pub fn case_scalars(obs: &Observations, i: usize) -> &[f32] {
     obs.scalars.get(i * per..(i + 1) * per).unwrap_or(&[])
 }
 
-/// `n` draws per case of `obs` from the f32 reference (`build::float_posterior`).
+/// `n` draws per case of `obs` from the f32 reference (`export::float_posterior`).
 pub fn float_draws(
     fm: &FloatModel,
     obs: &Observations,
@@ -109,7 +109,7 @@ pub fn float_draws(
     (0..obs.n)
         .into_par_iter()
         .map(|i| {
-            let r = build::float_posterior_scalars(
+            let r = export::float_posterior_scalars(
                 fm,
                 &case_windows(obs, i),
                 case_scalars(obs, i),
@@ -163,16 +163,16 @@ pub fn quant_draws(
         .collect()
 }
 
-/// The f32 CNN features and context scalars (`build::float_features_scalars`) of
+/// The f32 CNN features and context scalars (`export::float_features_scalars`) of
 /// calibration cases.
-fn features_of(fm: &FloatModel, cal: &build::Calibration) -> Result<Vec<Vec<f32>>> {
+fn features_of(fm: &FloatModel, cal: &export::Calibration) -> Result<Vec<Vec<f32>>> {
     cal.windows
         .par_iter()
         .enumerate()
         .map(|(c, case)| {
             let w: Vec<&[f32]> = case.iter().map(|v| v.as_slice()).collect();
             let s = cal.scalars.get(c).map_or(&[][..], |v| v.as_slice());
-            build::float_features_scalars(fm, &w, s)
+            export::float_features_scalars(fm, &w, s)
                 .map_err(|e| anyhow::anyhow!("f32 features: {e}"))
         })
         .collect()
@@ -296,7 +296,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         None => None,
     };
     let fm_q = factor.as_ref().map_or(&fm, |f| &f.model);
-    let ctm = build::quantize(fm_q, &cal.calibration, &opts.quantize)
+    let ctm = export::quantize(fm_q, &cal.calibration, &opts.quantize)
         .map_err(|e| anyhow::anyhow!("quantising {}: {e}", dir.display()))?;
     // The guard is fitted on the quantised model's contexts, then written with it
     // (the weights quantise to the same bytes again).
@@ -320,7 +320,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         );
         let mut with = fm_q.clone();
         with.guard = Some(g);
-        let bytes = build::quantize(&with, &cal.calibration, &opts.quantize)
+        let bytes = export::quantize(&with, &cal.calibration, &opts.quantize)
             .map_err(|e| anyhow::anyhow!("quantising {} with its guard: {e}", dir.display()))?;
         (bytes, Some(info))
     } else {
@@ -356,7 +356,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             let feats = (0..obs.n)
                 .into_par_iter()
                 .map(|i| {
-                    build::float_features_scalars(
+                    export::float_features_scalars(
                         &fm,
                         &case_windows(&obs, i),
                         case_scalars(&obs, i),
@@ -422,7 +422,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             names: post.biomarker_names(),
             units: post.biomarker_units(),
             truth: &records.biomarkers,
-            reference: "f32 reference (cardiotwin_firmware::build::float_posterior on the exact converted weights)".into(),
+            reference: "f32 reference (cardiotwin_firmware::export::float_posterior on the exact converted weights)".into(),
             quantised: match &low_rank {
                 None => "quantised model (int8 weights; int16 CNN and flow activations) through the firmware library on the host (load + Model::posterior)".into(),
                 Some(l) => format!("quantised rank-{} factorisation of the context map (int8 weights; int16 CNN and flow activations) through the firmware library on the host (load + Model::posterior)", l.rank),
@@ -450,7 +450,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
                 truth: &records.biomarkers,
                 reference: "f32 reference (the original converted weights)".into(),
                 quantised: format!(
-                    "f32 rank-{} factorisation of the context map (build::float_posterior), not quantised",
+                    "f32 rank-{} factorisation of the context map (export::float_posterior), not quantised",
                     info.rank
                 ),
                 seed: opts.sample_seed,

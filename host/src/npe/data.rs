@@ -53,6 +53,29 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest> {
     }
 }
 
+/// The held-out records an evaluation uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalSplit {
+    /// The test split: the records reported as results.
+    #[default]
+    Test,
+    /// The validation split, for choosing training settings without looking at the
+    /// test set. Training saw it (early stopping, the rate plateau), so its metrics
+    /// are slightly optimistic and are not results.
+    Val,
+}
+
+impl EvalSplit {
+    /// Its name in files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalSplit::Test => "test",
+            EvalSplit::Val => "val",
+        }
+    }
+}
+
 /// Deterministic train/validation/test split of record indices.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Split {
@@ -71,6 +94,14 @@ pub struct Split {
 }
 
 impl Split {
+    /// The held-out records `which` names, ascending.
+    pub fn held_out(&self, which: EvalSplit) -> &[u64] {
+        match which {
+            EvalSplit::Test => &self.test,
+            EvalSplit::Val => &self.val,
+        }
+    }
+
     /// Shuffles all record indices with `cfg.split_seed` and cuts test, validation and
     /// training sets (sizes from the fractions, over all records, so the split does not
     /// move when a failure is fixed); then drops failed simulations (status ≠ 0 or

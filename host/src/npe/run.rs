@@ -455,6 +455,37 @@ pub fn train_run_part(
     Ok(outcomes)
 }
 
+/// Reads `RUN/run.json`.
+pub fn read_run_info(run: &Path) -> Result<RunInfo> {
+    crate::util::read_json(&run.join("run.json"))
+        .with_context(|| format!("{} is not a training run", run.display()))
+}
+
+/// The dataset a run was trained on (`override_dir` if given, else the one in
+/// `run.json`), checked to be that dataset by its manifest identity.
+pub fn run_dataset(run: &Path, info: &RunInfo, override_dir: Option<&Path>) -> Result<PathBuf> {
+    let dataset = override_dir
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(&info.dataset));
+    let m = read_manifest(&dataset).with_context(|| {
+        format!(
+            "dataset of run {} (pass --dataset if it moved)",
+            run.display()
+        )
+    })?;
+    let identity = (m.simulator.clone(), m.preset.clone(), m.seed, m.n);
+    if identity != info.dataset_identity {
+        bail!(
+            "{} is not the dataset run {} was trained on ({:?} vs {:?})",
+            dataset.display(),
+            run.display(),
+            identity,
+            info.dataset_identity
+        );
+    }
+    Ok(dataset)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -445,12 +445,7 @@ pub mod files {
     pub const CHECKPOINT: &str = "checkpoint";
 }
 
-fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
-    let mut text = serde_json::to_string_pretty(v)?;
-    text.push('\n');
-    crate::util::atomic_write_path(path, text.as_bytes())
-}
-
+/// [`crate::util::read_json`]'s reader with the advice a damaged run file needs.
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -539,7 +534,7 @@ impl Checkpoint {
         best.clone().save_file(&p).map_err(record_err(&p))?;
         let p = tmp.join("optim.bpk");
         optim.save(&p).map_err(record_err(&p))?;
-        write_json(&tmp.join("state.json"), state)?;
+        crate::util::write_json(&tmp.join("state.json"), state)?;
         let (live, old) = (self.live(), self.old());
         if old.exists() {
             std::fs::remove_dir_all(&old)
@@ -835,7 +830,7 @@ fn finish(
         dataset: data.dataset.clone(),
         params,
     };
-    write_json(&dir.join(files::META), &meta)?;
+    crate::util::write_json(&dir.join(files::META), &meta)?;
     write_log_csv(&dir.join(files::LOG), &state.history)?;
     super::plot::loss_curve(
         &dir.join(files::PLOT),
@@ -860,7 +855,7 @@ fn finish(
         final_lr: state.scheduler.lr(),
         params,
     };
-    write_json(&dir.join(files::METRICS), &outcome)?;
+    crate::util::write_json(&dir.join(files::METRICS), &outcome)?;
     let ck = dir.join(files::CHECKPOINT);
     if ck.exists() {
         std::fs::remove_dir_all(&ck).with_context(|| format!("cannot remove {}", ck.display()))?;

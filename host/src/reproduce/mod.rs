@@ -40,7 +40,7 @@
 use crate::dataset::generate::{GenerateOptions, generate};
 use crate::dataset::manifest::{Job, Manifest};
 use crate::dataset::simulator::simulator_for;
-use crate::eval::evaluate::{EvalOptions, write_json};
+use crate::eval::evaluate::EvalOptions;
 use crate::eval::report::evaluate_and_report;
 use crate::eval::report::{ReportContext, StageTime};
 use crate::export::card::{ModelCard, card_path};
@@ -48,6 +48,7 @@ use crate::export::fidelity;
 use crate::export::pipeline::{ExportOptions, export_model};
 use crate::npe::run::{RunModels, default_jobs, model_dir, train_run};
 use crate::npe::{Combo, NpeConfig};
+use crate::util::write_json;
 use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -502,7 +503,7 @@ fn export_stage(
             fidelity_seeds: fidelity::DEFAULT_SEEDS,
             max_test: None,
             dataset: None,
-            quantize: cardiotwin_firmware::build::QuantizeOptions::default(),
+            quantize: cardiotwin_firmware::export::QuantizeOptions::default(),
             context_rank: None,
             context_balance: 0.0,
             noise_floor: true,
@@ -662,7 +663,7 @@ fn append_sensitivity_section(report: &Path, dataset: &Path, eval_dir: &Path) ->
         Ok(s) => {
             let png = eval_dir.join("sensitivity.png");
             crate::dataset::plot::sensitivity_heatmap(&s, &png)?;
-            crate::eval::evaluate::write_json(&eval_dir.join("sensitivity.json"), &s)?;
+            crate::util::write_json(&eval_dir.join("sensitivity.json"), &s)?;
             let n_biomarkers = crate::schema::BIOMARKERS.len();
             sensitivity::markdown(&s, n_biomarkers, Some("sensitivity.png"))
         }

@@ -1,4 +1,4 @@
-//! Small utilities every layer uses: crash-safe writes, SHA-256, the bundled font,
+//! Small utilities every layer uses: crash-safe writes (bytes and JSON), SHA-256, the bundled font,
 //! quantiles, the seeded generator ([`rng`]) and the `.npy` format ([`npy`]).
 
 pub mod npy;
@@ -6,6 +6,7 @@ pub mod rng;
 
 use anyhow::{Context, Result, anyhow};
 use plotters::style::FontStyle;
+use serde::{Serialize, de::DeserializeOwned};
 use std::io::Write;
 use std::path::Path;
 
@@ -57,6 +58,20 @@ pub fn atomic_write_path(path: &Path, bytes: &[u8]) -> Result<()> {
         .and_then(|n| n.to_str())
         .with_context(|| format!("{} has no file name", path.display()))?;
     atomic_write(dir, name, bytes)
+}
+
+/// [`atomic_write_path`] of `v` as pretty JSON with a trailing newline.
+pub fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(v)?;
+    text.push('\n');
+    atomic_write_path(path, text.as_bytes())
+}
+
+/// Reads a JSON file, naming it in the error when it is missing or not valid.
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
 }
 
 /// SHA-256 of a byte string, hex.

@@ -1,7 +1,7 @@
 //! Writes the synthetic test model `tests/fixtures/synthetic.ctm`: the `device`
 //! preset's shapes (3 signals, `docs/design.md` CNN, context 48, 5 × MADE [64, 64], 13
 //! biomarkers) with seeded random weights, quantised by the firmware's own
-//! `build::quantize`. `--check` only verifies that the file is up to date.
+//! `export::quantize`. `--check` only verifies that the file is up to date.
 //!
 //! Usage: `cargo run -p cardiotwin-tests --bin make-synthetic-model [-- --check] [--out PATH]`
 

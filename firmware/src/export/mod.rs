@@ -1,7 +1,8 @@
-//! Host-side model building (feature `export`, std): the f32 model description the
-//! host converts its trained network into ([`FloatModel`]), quantisation to `.ctm`
-//! bytes ([`quantize`]), and the f32 reference posterior ([`float_posterior`]) that
-//! draws the same base noise as the integer path, for fidelity tests.
+//! The firmware side of `cardiotwin export-model` (feature `export`, std; never in a
+//! board image): the f32 model description the host converts its trained network
+//! into ([`FloatModel`]), quantisation to `.ctm` bytes ([`quantize`]), and the f32
+//! reference posterior ([`float_posterior`]) that draws the same base noise as the
+//! integer path, for fidelity tests.
 //!
 //! Layout conventions (the host's): convolutions `[out][in][k]`, dense layers
 //! `[out][in]` (MADE weights already masked), CNN features flattened `[channel][time]`

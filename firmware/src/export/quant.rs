@@ -18,7 +18,7 @@ use crate::format::{
     self, Biomarker, Bound, Cnn, Conv, Extension, Flow, Guard, Input, InputConditioning, Linear,
     Made, MadeLayer, Payload, Record, Requant,
 };
-use crate::kernels::dsp::reorder_made_row;
+use crate::kernels::made::reorder_made_row;
 use crate::kernels::requant::{FAST_MIN_SHIFT, encode, encode_min_shift};
 use crate::le::{Le, Text};
 use crate::limits::WINDOW_LEN;
@@ -812,7 +812,7 @@ pub fn quantize(
         if !(g.threshold.is_finite() && g.threshold > 0.0) {
             return Err(invalid(
                 "guard.threshold",
-                "set it on held-out windows (build::with_threshold) before quantising",
+                "set it on held-out windows (export::with_threshold) before quantising",
             ));
         }
         ext.records

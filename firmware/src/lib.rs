@@ -7,12 +7,12 @@
 //!   activations; [`embed`]) → one-pass MAF sampling ([`flow`]) → physical-unit samples and log densities;
 //!   [`summarize`] gives per-biomarker mean, median, 5 %/95 % quantiles and the mode.
 //! - [`kernels`]: int8 convolution, max-pool and dense kernels, portable and
-//!   Cortex-M4 DSP (`SMLAD`), bit-identical.
+//!   Cortex-M4 DSP (`SMLAD`; every `asm!` block is in `kernels/m4.rs`), bit-identical.
 //! - [`rng`]: the seeded PRNG and Gaussian draws (same bits on host and device).
 //! - [`verdict`]: the out-of-distribution verdict (signal quality of every window,
 //!   heart-rate agreement, the embedding guard), as `infer` gives it on the host.
-//! - [`export`] (feature `export`, std): the f32 model description, quantisation to
-//!   `.ctm` bytes and the f32 reference posterior.
+//! - [`export`] (feature `export`, std; the firmware side of `export-model`): the f32
+//!   model description, quantisation to `.ctm` bytes and the f32 reference posterior.
 //! - [`demo`]: the built-in demo record and the constants the board demo uses, so
 //!   host tests can recompute what the board prints.
 //! - `board` (feature `board-qemu`, bare-metal targets only): QEMU `mps2-an386`

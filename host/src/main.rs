@@ -53,7 +53,7 @@ enum Command {
     Quality(cardiotwin::commands::quality::QualityArgs),
     /// The whole pipeline in one resumable command: dataset → training (7 combinations)
     /// → evaluation → report.
-    Reproduce(cardiotwin::reproduce::ReproduceArgs),
+    Reproduce(cardiotwin::commands::reproduce::ReproduceArgs),
     /// Export a trained model of a run to the wearable: int8 quantisation calibrated on
     /// training windows → `NAME.ctm`, plus `NAME.card.json` with provenance, sizes and
     /// the float-vs-quantised fidelity table on the held-out test set.
@@ -94,7 +94,7 @@ fn main() -> std::process::ExitCode {
         Command::LearningCurve(args) => cardiotwin::commands::evaluate::run_learning_curve(&args),
         Command::SensorSweep(args) => cardiotwin::commands::evaluate::run_sensor_sweep(&args),
         Command::Quality(args) => cardiotwin::commands::quality::run(&args),
-        Command::Reproduce(args) => cardiotwin::reproduce::run(&args),
+        Command::Reproduce(args) => cardiotwin::commands::reproduce::run(&args),
         Command::ExportModel(args) => cardiotwin::commands::export::run(&args),
         Command::Infer(args) => cardiotwin::commands::infer::run(&args),
     };

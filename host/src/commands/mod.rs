@@ -9,6 +9,7 @@ pub mod export;
 pub mod infer;
 pub mod preprocess;
 pub mod quality;
+pub mod reproduce;
 pub mod sim;
 pub mod simulate;
 pub mod train;

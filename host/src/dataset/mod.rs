@@ -8,7 +8,7 @@
 //! - [`generate`]: parallel, resumable generation; [`info`], [`merge`], [`plot`].
 //! - [`lock`]: one writer per dataset directory.
 //! - [`sensitivity`]: which prior parameters each biomarker and signal feature depends on.
-//! - [`cli`]: `cardiotwin dataset …`.
+//! - the command (`cardiotwin dataset …`) is `crate::commands::dataset`.
 
 pub mod generate;
 pub mod info;

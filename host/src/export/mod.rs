@@ -21,7 +21,10 @@
 //! for HR and LV Ees, the widened training range for the others), carried in the
 //! `.ctm` (format 4) unless `--no-bounds`; [`guard`] fits the out-of-distribution
 //! guard on the quantised model's contexts (unless `--no-guard`).
-//! 6. [`cli`]: the command.
+//!
+//! [`pipeline::export_model`] runs them as four calls (open the trained model as f32,
+//! calibrate, quantise, measure the fidelity) and writes the card; the command is
+//! `crate::commands::export`.
 //!
 //! With `--context-rank R`, [`lowrank`] first replaces a full-width context map by a
 //! rank-R factorisation fitted to the calibration features (steps 3–5 then run on

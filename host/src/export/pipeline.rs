@@ -1,17 +1,21 @@
 //! The export of a trained model of a run: `NAME.ctm` + `NAME.card.json`
-//! (`cardiotwin export-model`'s library side; the command is [`super::cli`]).
+//! (`cardiotwin export-model`'s library side; the command is
+//! `crate::commands::export`).
 
+use super::bounds::BoundEntry;
 use super::bounds::posterior_bounds;
-use super::calibrate::{calibration_set, model_kinds};
+use super::calibrate::{CalibrationSet, calibration_set, model_kinds};
 use super::card::{BiomarkerEntry, CARD_FORMAT, CARD_VERSION, ModelCard, Sizes};
 use super::convert::float_model;
 use super::fidelity::{self, CompareInfo, Draws, Fidelity, case_seed, samples_from_draws};
+use super::guard::GuardInfo;
 use super::lowrank;
+use super::lowrank::LowRank;
 use crate::npe::data::{Split, load_records, read_manifest};
 use crate::npe::run::model_dir;
 use crate::npe::run::{read_run_info, run_dataset};
 use crate::npe::train::files;
-use crate::npe::{Combo, Observations, Posterior};
+use crate::npe::{Combo, ModelMeta, Observations, Posterior};
 use anyhow::{Context, Result, bail};
 use cardiotwin_firmware::export::{self, FloatModel, QuantizeOptions};
 use cardiotwin_shared::WINDOW_LEN;
@@ -203,25 +207,60 @@ pub fn stored_weight_bytes(model: &cardiotwin_firmware::Model<'_>) -> usize {
 }
 
 /// Exports the model (see the module docs of [`crate::export`]): writes the `.ctm`
-/// and returns the model card (the caller writes it; [`run`] does).
+/// and returns the model card (the caller writes it; the command does). Four steps:
+/// the trained model as f32, its calibration, the quantised bytes, their fidelity.
 pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let started = Instant::now();
-    use crate::arg_limits::{MAX_DRAWS, MAX_FIDELITY_SEEDS};
-    if !(2..=MAX_DRAWS).contains(&(opts.samples as u64)) {
-        bail!("--samples must be 2 to {MAX_DRAWS}, got {}", opts.samples);
+    opts.validate()?;
+    let mut src = open_model(opts)?;
+    let cal = calibrate(&mut src, opts)?;
+    let quantised = quantise(&src, &cal, opts)?;
+    let measured = measure_fidelity(&src, &quantised, opts)?;
+    super::card::write_atomic(&opts.out, &quantised.ctm)?;
+    model_card(&src, cal, quantised, measured, opts, started)
+}
+
+impl ExportOptions {
+    /// Checks the options' ranges before anything is read.
+    pub fn validate(&self) -> Result<()> {
+        let opts = self;
+        use crate::arg_limits::{MAX_DRAWS, MAX_FIDELITY_SEEDS};
+        if !(2..=MAX_DRAWS).contains(&(opts.samples as u64)) {
+            bail!("--samples must be 2 to {MAX_DRAWS}, got {}", opts.samples);
+        }
+        if !(1..=MAX_FIDELITY_SEEDS).contains(&(opts.fidelity_seeds as u64)) {
+            bail!(
+                "--fidelity-seeds must be 1 to {MAX_FIDELITY_SEEDS}, got {}",
+                opts.fidelity_seeds
+            );
+        }
+        if !(0.0..=1.0).contains(&opts.context_balance) {
+            bail!(
+                "--context-balance must be in 0..=1 (0: orthonormal A, 1: unit-variance projection), got {}",
+                opts.context_balance
+            );
+        }
+        Ok(())
     }
-    if !(1..=MAX_FIDELITY_SEEDS).contains(&(opts.fidelity_seeds as u64)) {
-        bail!(
-            "--fidelity-seeds must be 1 to {MAX_FIDELITY_SEEDS}, got {}",
-            opts.fidelity_seeds
-        );
-    }
-    if !(0.0..=1.0).contains(&opts.context_balance) {
-        bail!(
-            "--context-balance must be in 0..=1 (0: orthonormal A, 1: unit-variance projection), got {}",
-            opts.context_balance
-        );
-    }
+}
+
+/// Step 1: the trained model of the run, as the firmware's f32 description.
+struct Source {
+    /// The model's directory in the run.
+    dir: PathBuf,
+    /// The run's dataset (checked to be the one it was trained on).
+    dataset: PathBuf,
+    /// The run's split.
+    split: Split,
+    /// The trained posterior.
+    post: Posterior,
+    /// Its metadata.
+    meta: ModelMeta,
+    /// Its f32 description (with the posterior bounds once [`calibrate`] ran).
+    fm: FloatModel,
+}
+
+fn open_model(opts: &ExportOptions) -> Result<Source> {
     let run = &opts.run;
     let info = read_run_info(run)?;
     if !info.combos.contains(&opts.combo) {
@@ -257,35 +296,70 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let dataset = run_dataset(run, &info, opts.dataset.as_deref())?;
     let post = Posterior::load(&dir)?;
     let meta = post.meta().clone();
-    let mut fm = float_model(&post).with_context(|| format!("converting {}", dir.display()))?;
-
-    // Calibration on the training split only.
+    let fm = float_model(&post).with_context(|| format!("converting {}", dir.display()))?;
     let split = Split::read(&run.join("split.json"))?;
+    Ok(Source {
+        dir,
+        dataset,
+        split,
+        post,
+        meta,
+        fm,
+    })
+}
+
+/// Step 2: the calibration cases (training split only) and the posterior bounds.
+struct Calibrated {
+    /// What `export::quantize` takes, and its provenance.
+    set: CalibrationSet,
+    /// The bounds written into the f32 model (empty under `--no-bounds`).
+    bounds: Vec<BoundEntry>,
+}
+
+fn calibrate(src: &mut Source, opts: &ExportOptions) -> Result<Calibrated> {
     eprintln!(
         "export: calibrating on {} training cases of {}",
-        opts.calibration_n.min(split.train.len()),
-        dataset.display()
+        opts.calibration_n.min(src.split.train.len()),
+        src.dataset.display()
     );
     let cal = calibration_set(
-        &post,
-        &dataset,
-        &split,
+        &src.post,
+        &src.dataset,
+        &src.split,
         opts.calibration_n,
         opts.calibration_seed,
     )?;
     let bounds = if opts.bounds {
-        let prior = read_manifest(&dataset)?.prior;
-        let b = posterior_bounds(&meta, &prior, &dataset, &split)?;
-        fm.bounds = b.iter().map(|e| [e.lo, e.hi]).collect();
+        let prior = read_manifest(&src.dataset)?.prior;
+        let b = posterior_bounds(&src.meta, &prior, &src.dataset, &src.split)?;
+        src.fm.bounds = b.iter().map(|e| [e.lo, e.hi]).collect();
         b
     } else {
         Vec::new()
     };
+    Ok(Calibrated { set: cal, bounds })
+}
+
+/// Step 3: the `.ctm` bytes (of the low-rank factorisation under `--context-rank`,
+/// with the guard unless `--no-guard`), loaded back through the firmware's loader.
+struct Quantised {
+    /// The `.ctm` bytes.
+    ctm: Vec<u8>,
+    /// The factorisation that was quantised instead of the trained model.
+    factor: Option<lowrank::Factorisation>,
+    /// The guard's fit.
+    guard: Option<GuardInfo>,
+    /// Bytes of stored weights in the loaded model.
+    weight_bytes: usize,
+}
+
+fn quantise(src: &Source, cal: &Calibrated, opts: &ExportOptions) -> Result<Quantised> {
+    let (dir, fm) = (&src.dir, &src.fm);
     // The model that is quantised: the trained one, or its low-rank factorisation.
     let factor = match opts.context_rank {
         Some(rank) => {
-            let feats = features_of(&fm, &cal.calibration)?;
-            let f = lowrank::factorise(&fm, &feats, rank, opts.context_balance)
+            let feats = features_of(fm, &cal.set.calibration)?;
+            let f = lowrank::factorise(fm, &feats, rank, opts.context_balance)
                 .with_context(|| format!("factorising the context map of {}", dir.display()))?;
             eprintln!(
                 "export: context map factorised at rank {rank}: {:.4} of the calibration variance of the context terms kept",
@@ -295,18 +369,18 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         }
         None => None,
     };
-    let fm_q = factor.as_ref().map_or(&fm, |f| &f.model);
-    let ctm = export::quantize(fm_q, &cal.calibration, &opts.quantize)
+    let fm_q = factor.as_ref().map_or(fm, |f| &f.model);
+    let ctm = export::quantize(fm_q, &cal.set.calibration, &opts.quantize)
         .map_err(|e| anyhow::anyhow!("quantising {}: {e}", dir.display()))?;
     // The guard is fitted on the quantised model's contexts, then written with it
     // (the weights quantise to the same bytes again).
     let (ctm, guard) = if opts.guard {
         let (g, info) = super::guard::fit(
-            &post,
+            &src.post,
             &ctm,
-            &cal.calibration,
-            &dataset,
-            &split,
+            &cal.set.calibration,
+            &src.dataset,
+            &src.split,
             opts.calibration_seed,
         )
         .with_context(|| format!("fitting the guard of {}", dir.display()))?;
@@ -320,44 +394,67 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
         );
         let mut with = fm_q.clone();
         with.guard = Some(g);
-        let bytes = export::quantize(&with, &cal.calibration, &opts.quantize)
+        let bytes = export::quantize(&with, &cal.set.calibration, &opts.quantize)
             .map_err(|e| anyhow::anyhow!("quantising {} with its guard: {e}", dir.display()))?;
         (bytes, Some(info))
     } else {
         (ctm, None)
     };
-    let loaded = cardiotwin_firmware::load(&ctm).map_err(|e| {
-        anyhow::anyhow!("the exported model of {} does not load: {e}", dir.display())
-    })?;
-    if loaded.dim() != post.dim() || loaded.signals().len() != meta.signals.len() {
-        bail!("the exported model does not describe {}", dir.display());
-    }
+    let weight_bytes = {
+        let loaded = cardiotwin_firmware::load(&ctm).map_err(|e| {
+            anyhow::anyhow!("the exported model of {} does not load: {e}", dir.display())
+        })?;
+        if loaded.dim() != src.post.dim() || loaded.signals().len() != src.meta.signals.len() {
+            bail!("the exported model does not describe {}", dir.display());
+        }
+        stored_weight_bytes(&loaded)
+    };
+    Ok(Quantised {
+        ctm,
+        factor,
+        guard,
+        weight_bytes,
+    })
+}
 
+/// Step 4: the fidelity table on the held-out test set (f32 reference against the
+/// quantised model, common random numbers), and the factorisation's own share.
+struct Measured {
+    /// The table.
+    fidelity: Fidelity,
+    /// The factorisation's report.
+    low_rank: Option<LowRank>,
+    /// Draws kept per draw made (the bounds' acceptance).
+    acceptance: f64,
+}
+
+fn measure_fidelity(src: &Source, q: &Quantised, opts: &ExportOptions) -> Result<Measured> {
+    let (post, meta, fm) = (&src.post, &src.meta, &src.fm);
     // Fidelity on the held-out test set.
-    let mut wanted = split.test.clone();
+    let mut wanted = src.split.test.clone();
     if let Some(k) = opts.max_test {
         wanted.truncate(k);
     }
-    let kinds = model_kinds(&post)?;
+    let kinds = model_kinds(post)?;
     eprintln!(
         "export: fidelity on {} test records ({} draws each)",
         wanted.len(),
         opts.samples
     );
-    let records = load_records(&dataset, &wanted, &kinds)?;
+    let records = load_records(&src.dataset, &wanted, &kinds)?;
     if records.is_empty() {
-        bail!("{}: no usable test records", run.display());
+        bail!("{}: no usable test records", opts.run.display());
     }
     let rows: Vec<usize> = (0..records.len()).collect();
     let offset = meta.eval_offset.min(records.max_offset);
     let obs = post.observations(&records, &rows, offset)?;
-    let mut low_rank = match &factor {
+    let mut low_rank = match &q.factor {
         Some(f) => {
             let feats = (0..obs.n)
                 .into_par_iter()
                 .map(|i| {
                     export::float_features_scalars(
-                        &fm,
+                        fm,
                         &case_windows(&obs, i),
                         case_scalars(&obs, i),
                     )
@@ -392,10 +489,10 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     for k in 0..opts.fidelity_seeds as u64 {
         let seed = opts.sample_seed.wrapping_add(k);
         let (float, tf) = timed(&format!("f32 reference, seed {seed}"), &|bar| {
-            float_draws(&fm, &obs, opts.samples, seed, bar)
+            float_draws(fm, &obs, opts.samples, seed, bar)
         })?;
         let (quant, tq) = timed(&format!("quantised, seed {seed}"), &|bar| {
-            quant_draws(&ctm, &obs, opts.samples, seed, bar, &drawn)
+            quant_draws(&q.ctm, &obs, opts.samples, seed, bar, &drawn)
         })?;
         t_float += tf;
         t_quant += tq;
@@ -404,7 +501,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     let (reseeded, t_reseeded) = if opts.noise_floor {
         let (r, t) = timed("f32, other seeds", &|bar| {
             float_draws(
-                &fm,
+                fm,
                 &obs,
                 opts.samples,
                 fidelity::reseeded(opts.sample_seed),
@@ -436,7 +533,7 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
     // The factorisation alone: its f32 model against the original f32 model (same
     // draws), which splits the error of the table above into factorisation and
     // quantisation.
-    if let (Some(f), Some(info)) = (&factor, low_rank.as_mut()) {
+    if let (Some(f), Some(info)) = (&q.factor, low_rank.as_mut()) {
         let (lr, t_lr) = timed("f32 factorised", &|bar| {
             float_draws(&f.model, &obs, opts.samples, opts.sample_seed, bar)
         })?;
@@ -459,8 +556,25 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             },
         )?);
     }
+    let made = drawn.load(std::sync::atomic::Ordering::Relaxed);
+    Ok(Measured {
+        fidelity: fid,
+        low_rank,
+        acceptance: (obs.n * opts.samples * opts.fidelity_seeds) as f64 / made.max(1) as f64,
+    })
+}
 
-    super::card::write_atomic(&opts.out, &ctm)?;
+/// The model card of an export.
+fn model_card(
+    src: &Source,
+    cal: Calibrated,
+    q: Quantised,
+    m: Measured,
+    opts: &ExportOptions,
+    started: Instant,
+) -> Result<ModelCard> {
+    let (post, meta, dir) = (&src.post, &src.meta, &src.dir);
+    let d = post.dim();
     let inputs = post.signal_configs()?;
     let card = ModelCard {
         format: CARD_FORMAT.into(),
@@ -470,9 +584,9 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default(),
-        model_sha256: sha256_hex(&ctm),
+        model_sha256: sha256_hex(&q.ctm),
         code_version: env!("CARGO_PKG_VERSION").into(),
-        run: run.display().to_string(),
+        run: opts.run.display().to_string(),
         combo: opts.combo.name(),
         seed_index: opts.seed_index,
         train_seed: meta.seed,
@@ -494,20 +608,17 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
             })
             .collect(),
         sizes: Sizes {
-            file_bytes: ctm.len(),
-            weight_bytes: stored_weight_bytes(&loaded),
+            file_bytes: q.ctm.len(),
+            weight_bytes: q.weight_bytes,
             params: meta.params,
         },
         quantisation: serde_json::to_value(&opts.quantize)?,
-        calibration: cal.info,
-        low_rank,
-        acceptance: (!bounds.is_empty()).then(|| {
-            let made = drawn.load(std::sync::atomic::Ordering::Relaxed);
-            (obs.n * opts.samples * opts.fidelity_seeds) as f64 / made.max(1) as f64
-        }),
-        bounds,
-        guard,
-        fidelity: fid,
+        calibration: cal.set.info,
+        low_rank: m.low_rank,
+        acceptance: (!cal.bounds.is_empty()).then_some(m.acceptance),
+        bounds: cal.bounds,
+        guard: q.guard,
+        fidelity: m.fidelity,
         export_seconds: started.elapsed().as_secs_f64(),
         command: String::new(),
     };

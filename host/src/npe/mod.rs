@@ -10,7 +10,8 @@
 //!   views ([`model::ModelWeights`]) and explicit MADE degrees for export.
 //! - [`scheduler`] (ReduceLROnPlateau), [`clip`] (global-norm clipping), [`train`].
 //! - [`posterior`]: [`Posterior`] — sampling, densities, mode, MAP refinement.
-//! - [`cli`]: `cardiotwin train`.
+//! - [`run`]: the run directory and [`run::train_run`] (`cardiotwin train`; the command is
+//!   `crate::commands::train`).
 
 pub mod clip;
 pub mod config;

@@ -1,5 +1,5 @@
 //! A training run: every (combination, seed) model of a run in one directory
-//! (`cardiotwin train`'s library side; the command is [`super::cli`]).
+//! (`cardiotwin train`'s library side; the command is `crate::commands::train`).
 //!
 //! ```text
 //! RUN/

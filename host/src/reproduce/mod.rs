@@ -54,48 +54,37 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Arguments of `cardiotwin reproduce`.
-#[derive(clap::Args, Debug, Clone)]
-pub struct ReproduceArgs {
+/// What `cardiotwin reproduce` is asked for: a preset and its overrides (library
+/// form of the command's arguments, `crate::commands::reproduce`).
+#[derive(Debug, Clone)]
+pub struct ReproduceOptions {
     /// `quick` (a demonstration that fits a laptop) or `paper` (the paper's scale).
-    #[arg(long, default_value = "quick")]
     pub preset: String,
     /// Output directory (default `reproduce-<preset>`).
-    #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads of the dataset generation (default: all cores).
-    #[arg(long, value_parser = crate::arg_limits::jobs())]
     pub jobs: Option<usize>,
     /// Override: simulations.
-    #[arg(long)]
     pub n: Option<u64>,
     /// Override: maximum training epochs of every combination (with `--device-epochs`,
     /// of every other one).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Override: maximum epochs of the exported combination (ppg+apw+bcg) when the run
     /// trains it for the export (`quick`).
-    #[arg(long)]
     pub device_epochs: Option<usize>,
     /// Override: seeds per combination.
-    #[arg(long, value_parser = crate::arg_limits::seeds())]
     pub seeds: Option<u64>,
     /// Override: posterior draws per test case.
-    #[arg(long, value_parser = crate::arg_limits::draws())]
     pub samples: Option<usize>,
     /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
-    #[arg(long)]
     pub sim: Option<String>,
     /// Override: training configuration (`device`, `paper`, `quick` or a TOML file).
     /// Any but `device` trains the exported model separately (stage `train-device`):
     /// only the `device` size fits the wearable.
-    #[arg(long)]
     pub config: Option<String>,
     /// Override: combinations (`all` or a list such as `ppg,ppg+apw+bcg`).
-    #[arg(long, default_value = "all")]
     pub combos: String,
     /// No progress bars.
-    #[arg(long)]
     pub quiet: bool,
 }
 
@@ -134,7 +123,7 @@ pub struct Plan {
 
 impl Plan {
     /// The plan of `args`.
-    pub fn of(args: &ReproduceArgs) -> Result<Plan> {
+    pub fn of(args: &ReproduceOptions) -> Result<Plan> {
         let mut p = match args.preset.as_str() {
             "quick" => Plan {
                 preset: "quick".into(),
@@ -303,7 +292,7 @@ impl Stages {
     }
 }
 
-fn dataset_stage(plan: &Plan, dir: &Path, args: &ReproduceArgs) -> Result<StageTime> {
+fn dataset_stage(plan: &Plan, dir: &Path, args: &ReproduceOptions) -> Result<StageTime> {
     let started = Instant::now();
     if let Some(m) = Manifest::read(dir)? {
         if m.n != plan.n || m.preset != plan.sim || m.seed != plan.prior_seed {
@@ -541,7 +530,7 @@ fn export_stage(
 const FIDELITY_SAMPLES_MAX: usize = 300;
 
 /// Runs `cardiotwin reproduce`.
-pub fn run(args: &ReproduceArgs) -> Result<()> {
+pub fn run(args: &ReproduceOptions) -> Result<()> {
     let plan = Plan::of(args)?;
     let out = args
         .out
@@ -715,12 +704,12 @@ mod tests {
     #[derive(Parser)]
     struct Cli {
         #[command(flatten)]
-        args: ReproduceArgs,
+        args: crate::commands::reproduce::ReproduceArgs,
     }
 
     fn plan(argv: &[&str]) -> Result<Plan> {
         let cli = Cli::try_parse_from(std::iter::once("reproduce").chain(argv.iter().copied()))?;
-        Plan::of(&cli.args)
+        Plan::of(&cli.args.options())
     }
 
     #[test]

@@ -20,7 +20,7 @@ use super::made::{BlockRun, LANE_BYTES, LANES, UnitRec, tail_word};
 pub(super) unsafe fn copy_i16_aligned(src: *const i16, dst: *mut i16, n: usize) {
     let chunks = n / 16;
     if chunks > 0 {
-        // SAFETY: reads and writes 16·chunks ≤ n values of the two slices,
+        // SAFETY: reads and writes 16·chunks ≤ n values of the two buffers,
         // both word-aligned.
         unsafe {
             core::arch::asm!(
@@ -40,7 +40,7 @@ pub(super) unsafe fn copy_i16_aligned(src: *const i16, dst: *mut i16, n: usize) 
     }
     let mut done = 16 * chunks;
     if n - done >= 8 {
-        // SAFETY: 8 more values of each slice, still word-aligned.
+        // SAFETY: 8 more values of each buffer, still word-aligned.
         unsafe {
             core::arch::asm!(
                 "ldm {s}, {{r2, r3, r4, r5}}",
@@ -56,7 +56,7 @@ pub(super) unsafe fn copy_i16_aligned(src: *const i16, dst: *mut i16, n: usize) 
     // The last < 8 values in line: a scalar loop here becomes a `memcpy`
     // call (~100 instructions for 4 values).
     let rem = n - done;
-    // SAFETY: rem < 8 more values of each slice from `done` (a multiple of 8:
+    // SAFETY: rem < 8 more values of each buffer from `done` (a multiple of 8:
     // word-aligned); words first, then one halfword if rem is odd.
     unsafe {
         let (mut s, mut d) = (src.add(done), dst.add(done));

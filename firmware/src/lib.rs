@@ -7,7 +7,7 @@
 //!   activations; [`embed`]) → one-pass MAF sampling ([`flow`]) → physical-unit samples and log densities;
 //!   [`summarize`] gives per-biomarker mean, median, 5 %/95 % quantiles and the mode.
 //! - [`kernels`]: int8 convolution, max-pool and dense kernels, portable and
-//!   Cortex-M4 DSP (`SMLAD`; every `asm!` block is in `kernels/m4.rs`), bit-identical.
+//!   Cortex-M4 DSP (`SMLAD`; every kernel `asm!` block is in `kernels/m4.rs`), bit-identical.
 //! - [`rng`]: the seeded PRNG and Gaussian draws (same bits on host and device).
 //! - [`verdict`]: the out-of-distribution verdict (signal quality of every window,
 //!   heart-rate agreement, the embedding guard), as `infer` gives it on the host.

@@ -7,6 +7,8 @@
 
 use super::conv_dsp::{self, PatchBuf};
 use super::dense::dot_i8_i16;
+#[cfg(cardiotwin_dsp)]
+use super::m4;
 use super::requant::{FAST_MIN_SHIFT, requant_relu_i16, requant_split};
 use crate::format::Conv;
 use crate::limits::MAX_CHANNELS;
@@ -197,37 +199,7 @@ pub fn conv_k3c1_pair(
         let off = (yb.as_mut_ptr() as usize).wrapping_sub(ya.as_mut_ptr() as usize);
         // SAFETY: co ≤ MAX_CHANNELS records (4 words each) are read from k.pk, and co
         // values written to each of ya and yb (co ≤ their lengths).
-        unsafe {
-            core::arch::asm!(
-                "2:",
-                "ldm r12!, {{r2, r3, r4, r5}}",
-                "smlad r8, r2, r1, r4",
-                "smlad r4, r2, r0, r4",
-                "smlatb r4, r3, r9, r4",
-                "smlatt r8, r3, r9, r8",
-                "smmul r4, r4, r5",
-                "smmul r8, r8, r5",
-                "asr r4, r4, r3",
-                "asr r8, r8, r3",
-                "add r4, r4, #1",
-                "add r8, r8, #1",
-                "usat r4, #15, r4, asr #1",
-                "usat r8, #15, r8, asr #1",
-                "strh r8, [r10, r11]",
-                "strh r4, [r10], #2",
-                "subs lr, lr, #1",
-                "bne 2b",
-                in("r0") xa01,
-                in("r1") xb01,
-                in("r9") x2,
-                inout("r10") ya.as_mut_ptr() => _,
-                in("r11") off,
-                inout("r12") k.pk.as_ptr() => _,
-                inout("lr") co => _,
-                out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r8") _,
-                options(nostack),
-            );
-        }
+        unsafe { m4::conv_k3c1_pair(k.pk.as_ptr(), co, [xa01, xb01, x2], ya.as_mut_ptr(), off) };
     }
     #[cfg(not(cardiotwin_dsp))]
     for (o, q) in k.pk.chunks_exact(4).take(co).enumerate() {

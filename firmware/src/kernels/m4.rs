@@ -1,10 +1,11 @@
-//! Every `asm!` block of the firmware, for the Cortex-M4's DSP extension (ARMv7E-M),
-//! in one file so they can be audited together: `SMLAD` (two 16×16 multiplies added
-//! to a 32-bit accumulator in one instruction), `SXTB16` (bytes 0 and 2 sign-extended
-//! into two 16-bit lanes), `SMMLA`/`USAT` requantisation, `LDM`/`STM` copies.
+//! Every `asm!` block of the kernels, for the Cortex-M4's DSP extension (ARMv7E-M), in
+//! one file so they can be audited together (the board support in `board.rs` keeps
+//! its own): `SMLAD` (two 16×16 multiplies added to a 32-bit accumulator in one
+//! instruction), `SXTB16` (bytes 0 and 2 sign-extended into two 16-bit lanes),
+//! `SMMLA`/`SMMUL`/`USAT` requantisation, `LDM`/`STM` copies.
 //!
-//! Each function is the M4 body of a safe kernel in [`super::conv_dsp`] or
-//! [`super::made`], which checks the lengths and alignments its `# Safety` section
+//! Each function is the M4 body of a safe kernel in [`super::conv`],
+//! [`super::conv_dsp`] or [`super::made`], which checks the lengths and alignments its `# Safety` section
 //! names before calling it and runs the same operation in plain Rust elsewhere.
 //! Accumulators wrap like the instructions do; the loader proves no model overflows.
 //! Compiled only where `build.rs` sets `cardiotwin_dsp`.
@@ -555,6 +556,57 @@ pub(super) unsafe fn lanes_run_asm(
             inout("r3") out.as_mut_ptr() => _,
             out("r4") _, out("r5") _, out("r8") _, out("r9") _, out("r10") _,
             out("r11") _, out("r12") _, out("lr") _,
+        );
+    }
+}
+
+/// [`conv_k3c1_pair`](super::conv::conv_k3c1_pair) on the M4: 2 rows of a channel in
+/// 17 instructions (`SMLAD`, `SMLATB`/`SMLATT`, `SMMUL`, `USAT … ASR #1`). `x` is
+/// `[xa0 | xa1 << 16, xb0 | xb1 << 16, xa2 | xb2 << 16]`; row b's outputs are `off`
+/// bytes after row a's.
+///
+/// # Safety
+/// `pk` holds `4·co` readable words (co ≥ 1); `ya` and `ya + off` bytes each hold `co`
+/// writable values.
+#[inline(always)]
+pub(super) unsafe fn conv_k3c1_pair(
+    pk: *const i32,
+    co: usize,
+    x: [u32; 3],
+    ya: *mut i16,
+    off: usize,
+) {
+    let [xa01, xb01, x2] = x;
+    // SAFETY: the caller's contract.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldm r12!, {{r2, r3, r4, r5}}",
+            "smlad r8, r2, r1, r4",
+            "smlad r4, r2, r0, r4",
+            "smlatb r4, r3, r9, r4",
+            "smlatt r8, r3, r9, r8",
+            "smmul r4, r4, r5",
+            "smmul r8, r8, r5",
+            "asr r4, r4, r3",
+            "asr r8, r8, r3",
+            "add r4, r4, #1",
+            "add r8, r8, #1",
+            "usat r4, #15, r4, asr #1",
+            "usat r8, #15, r8, asr #1",
+            "strh r8, [r10, r11]",
+            "strh r4, [r10], #2",
+            "subs lr, lr, #1",
+            "bne 2b",
+            in("r0") xa01,
+            in("r1") xb01,
+            in("r9") x2,
+            inout("r10") ya => _,
+            in("r11") off,
+            inout("r12") pk => _,
+            inout("lr") co => _,
+            out("r2") _, out("r3") _, out("r4") _, out("r5") _, out("r8") _,
+            options(nostack),
         );
     }
 }

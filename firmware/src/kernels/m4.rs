@@ -5,8 +5,9 @@
 //! `SMMLA`/`SMMUL`/`USAT` requantisation, `LDM`/`STM` copies.
 //!
 //! Each function is the M4 body of a safe kernel in [`super::conv`],
-//! [`super::conv_dsp`] or [`super::made`], which checks the lengths and alignments its `# Safety` section
-//! names before calling it and runs the same operation in plain Rust elsewhere.
+//! [`super::conv_dsp`] or [`super::made`], which checks the lengths and alignments
+//! its `# Safety` section names before calling it and runs the same operation in
+//! plain Rust elsewhere.
 //! Accumulators wrap like the instructions do; the loader proves no model overflows.
 //! Compiled only where `build.rs` sets `cardiotwin_dsp`.
 

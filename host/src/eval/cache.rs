@@ -5,7 +5,6 @@
 
 use super::metrics::Metrics;
 use crate::npe::Combo;
-use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -73,10 +72,4 @@ pub fn reuse(path: &Path, key: &CacheKey) -> Option<ModelMetrics> {
         && prev.test_index == key.test_index
         && prev.sensor == key.sensor)
         .then_some(prev)
-}
-
-/// SHA-256 of a file's bytes, hex.
-pub fn sha256_file(p: &Path) -> Result<String> {
-    let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-    Ok(crate::util::sha256_hex(&bytes))
 }

@@ -13,7 +13,7 @@
 //!
 //! The per-model cache is [`super::cache`], the summaries over seeds [`super::summary`].
 
-use super::cache::{CacheKey, METRICS_VERSION, ModelMetrics, cache_path, reuse, sha256_file};
+use super::cache::{CacheKey, METRICS_VERSION, ModelMetrics, cache_path, reuse};
 use super::metrics::{self, MetricOptions, compute_metrics};
 use super::summary::{Summary, summarise, write_summary};
 use crate::npe::data::{EvalSplit, Records, Split, load_records_with};
@@ -21,7 +21,7 @@ use crate::npe::measurement::{MeasurementConfig, MeasurementKind, SensorRanges, 
 use crate::npe::run::{model_dir, read_run_info, run_dataset};
 use crate::npe::{Combo, Posterior, Samples};
 use crate::util::rng::derive_seed;
-use crate::util::write_json;
+use crate::util::{sha256_file, write_json};
 use anyhow::{Result, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};

@@ -223,21 +223,20 @@ pub fn export_model(opts: &ExportOptions) -> Result<ModelCard> {
 impl ExportOptions {
     /// Checks the options' ranges before anything is read.
     pub fn validate(&self) -> Result<()> {
-        let opts = self;
         use crate::arg_limits::{MAX_DRAWS, MAX_FIDELITY_SEEDS};
-        if !(2..=MAX_DRAWS).contains(&(opts.samples as u64)) {
-            bail!("--samples must be 2 to {MAX_DRAWS}, got {}", opts.samples);
+        if !(2..=MAX_DRAWS).contains(&(self.samples as u64)) {
+            bail!("--samples must be 2 to {MAX_DRAWS}, got {}", self.samples);
         }
-        if !(1..=MAX_FIDELITY_SEEDS).contains(&(opts.fidelity_seeds as u64)) {
+        if !(1..=MAX_FIDELITY_SEEDS).contains(&(self.fidelity_seeds as u64)) {
             bail!(
                 "--fidelity-seeds must be 1 to {MAX_FIDELITY_SEEDS}, got {}",
-                opts.fidelity_seeds
+                self.fidelity_seeds
             );
         }
-        if !(0.0..=1.0).contains(&opts.context_balance) {
+        if !(0.0..=1.0).contains(&self.context_balance) {
             bail!(
                 "--context-balance must be in 0..=1 (0: orthonormal A, 1: unit-variance projection), got {}",
-                opts.context_balance
+                self.context_balance
             );
         }
         Ok(())
@@ -590,10 +589,7 @@ fn model_card(
         combo: opts.combo.name(),
         seed_index: opts.seed_index,
         train_seed: meta.seed,
-        source_weights_sha256: sha256_hex(
-            &std::fs::read(dir.join(files::WEIGHTS))
-                .with_context(|| format!("cannot read {}", dir.join(files::WEIGHTS).display()))?,
-        ),
+        source_weights_sha256: crate::util::sha256_file(&dir.join(files::WEIGHTS))?,
         config: meta.config.name.clone(),
         dataset: meta.dataset.clone(),
         signals: inputs

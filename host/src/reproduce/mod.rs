@@ -453,9 +453,7 @@ fn export_stage(
     let ctm = export.join("device.ctm");
     let card_file = card_path(&ctm);
     let weights = model_dir(run, &combo, 0).join("model.bpk");
-    let weights_sha = crate::util::sha256_hex(
-        &std::fs::read(&weights).with_context(|| format!("cannot read {}", weights.display()))?,
-    );
+    let weights_sha = crate::util::sha256_file(&weights)?;
     let reusable = card_file.is_file()
         && ModelCard::read(&card_file)
             .ok()

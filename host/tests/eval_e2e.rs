@@ -336,8 +336,9 @@ fn reproduce_runs_and_reuses_stages() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `--config paper`'s models are too large for the wearable: a `device`-config model is
-/// trained beside them (stage `train-device`) and that one is exported.
+/// `--preset paper` compares clean-trained models with the paper; the wearable's model is
+/// trained beside them through the measurement model (stage `train-device`, at the same
+/// time as stage `train`), with its own jitter floor, and that one is exported.
 #[test]
 fn reproduce_paper_exports_a_separately_trained_device_model() {
     let dir = tmp("reproduce-paper");
@@ -346,8 +347,6 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     let text = run(&[
         "reproduce",
         "--preset",
-        "paper",
-        "--config",
         "paper",
         "--sim",
         "toy",
@@ -370,12 +369,24 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     let names = stage_names(&stages);
     assert_eq!(
         names,
-        ["dataset", "train", "evaluate", "train-device", "export"]
+        ["dataset", "train", "train-device", "evaluate", "export"]
     );
-    assert_eq!(read_json(&out.join("run/run.json"))["config"], "paper");
+    assert_eq!(read_json(&out.join("run/run.json"))["config"], "clean");
     let card = read_json(&out.join("export/device.card.json"));
     assert_eq!(card["run"], out.join("run-device").display().to_string());
     assert_eq!(card["config"], "device");
+    // The compared model saw clean windows; the exported one, sensors, with no floor.
+    let model_config = |run: &str| {
+        std::fs::read_to_string(out.join(run).join("ppg+apw+bcg/seed0/config.toml"))
+            .expect("a trained model's config.toml")
+    };
+    let (clean, device) = (model_config("run"), model_config("run-device"));
+    assert!(!clean.contains("[measurement]"), "{clean}");
+    assert!(device.contains("model = \"sensor\""), "{device}");
+    for text in [&clean, &device] {
+        assert!(text.contains("theta_noise_min = 0.0\n"), "{text}");
+        assert!(!text.contains("theta_noise_min_combo"), "{text}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -132,8 +132,9 @@ pub struct LearningCurveArgs {
     /// Combinations.
     #[arg(long, default_value = "ppg,bcg,ppg+apw+bcg")]
     pub combos: String,
-    /// Training configuration (`device`, `paper`, … or a TOML file).
-    #[arg(long, default_value = "device")]
+    /// Training configuration (`clean`, `device`, `paper`, … or a TOML file); `clean`,
+    /// that of `reproduce --preset paper`'s compared models, by default.
+    #[arg(long, default_value = "clean")]
     pub config: String,
     /// Override of `train.max_epochs`.
     #[arg(long)]

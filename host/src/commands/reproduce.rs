@@ -36,9 +36,9 @@ pub struct ReproduceArgs {
     /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
     #[arg(long)]
     pub sim: Option<String>,
-    /// Override: training configuration (`device`, `paper`, `quick` or a TOML file).
-    /// Any but `device` trains the exported model separately (stage `train-device`):
-    /// only the `device` size fits the wearable.
+    /// Override: training configuration (`clean`, `device`, `paper`, `quick` or a TOML
+    /// file). Any but `device` trains the exported model separately (stage
+    /// `train-device`): only a `device` model fits the wearable and meets its sensors.
     #[arg(long)]
     pub config: Option<String>,
     /// Override: combinations (`all` or a list such as `ppg,ppg+apw+bcg`).

@@ -17,8 +17,9 @@ pub struct TrainArgs {
     /// `all` or a comma-separated list such as `ppg,apw+bcg,ppg+apw+bcg`.
     #[arg(long, default_value = "all")]
     pub combos: String,
-    /// `paper`, `quick` (paper architecture, small-data optimisation), `device` or a TOML
-    /// file.
+    /// `paper`, `quick` (paper architecture, small-data optimisation), `device` (the
+    /// wearable's size, through the measurement model), `clean` (that size on clean
+    /// windows) or a TOML file.
     #[arg(long, default_value = "paper")]
     pub config: String,
     /// Training seeds per combination (seed k = train.seed + k).

@@ -5,10 +5,11 @@
 //!   dataset/      cardiotwin dataset generate
 //!   run/          cardiotwin train (all 7 combinations × seeds)
 //!   eval/         cardiotwin evaluate (report.md, figures, metrics.json, summary.*)
-//!   run-device/   `paper` only: cardiotwin train --config device --combos ppg+apw+bcg
-//!                 (the wearable's model: the paper's CNN with a 48-wide context and a
-//!                 5 × [64, 64] flow; `quick` trains every combination in that size, so
-//!                 its own ppg+apw+bcg model is the one exported)
+//!   run-device/   `paper` only: cardiotwin train --config device --combos ppg+apw+bcg,
+//!                 trained at the same time as run/ (the wearable's model: the paper's CNN
+//!                 with a 48-wide context and a 5 × [64, 64] flow, through the
+//!                 measurement model; `quick` trains every combination that way, so its
+//!                 own ppg+apw+bcg model is the one exported)
 //!   export/       cardiotwin export-model: device.ctm + device.card.json (int8 weights,
 //!                 float-vs-quantised fidelity on the test set, appended to report.md)
 //!   eval/sensitivity.{png,json}  cardiotwin dataset sensitivity: which prior parameters
@@ -27,7 +28,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
-//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `device` config as `quick`, ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores); `--config paper` for the paper's network | 1 | 1000 |
+//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `clean` config (the `device` network and optimisation on clean windows, as the paper trains and tests; jitter floor 0 where the APW is an input), ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores), and beside them the exported ppg+apw+bcg in the `device` config (floor 0); `--config paper` for the paper's network | 1 | 1000 |
 //!
 //! Measured stage times of both presets, and the history of those measurements, are
 //! in `docs/results.md` ("What the main job does and what it costs", "The paper's
@@ -78,9 +79,9 @@ pub struct ReproduceOptions {
     pub samples: Option<usize>,
     /// Override: simulator preset (`quick`, `fast`, `paper`, `toy`).
     pub sim: Option<String>,
-    /// Override: training configuration (`device`, `paper`, `quick` or a TOML file).
-    /// Any but `device` trains the exported model separately (stage `train-device`):
-    /// only the `device` size fits the wearable.
+    /// Override: training configuration (`clean`, `device`, `paper`, `quick` or a TOML
+    /// file). Any but `device` trains the exported model separately (stage
+    /// `train-device`): only a `device` model fits the wearable and meets its sensors.
     pub config: Option<String>,
     /// Override: combinations (`all` or a list such as `ppg,ppg+apw+bcg`).
     pub combos: String,
@@ -106,6 +107,10 @@ pub struct Plan {
     /// beside the run for the export (stage `train-device`).
     #[serde(default)]
     pub export_from_run: bool,
+    /// Jitter floor of the exported combination's `device` model when it is trained
+    /// beside the run (stage `train-device`; None: the `device` configuration's own).
+    #[serde(default)]
+    pub device_floor: Option<f64>,
     /// Maximum epochs (None: the configuration's 5000 with early stopping).
     pub max_epochs: Option<usize>,
     /// Maximum epochs of the exported combination, where the run's own model is the
@@ -132,6 +137,7 @@ impl Plan {
                 prior_seed: 0,
                 config: "device".into(),
                 export_from_run: true,
+                device_floor: None,
                 max_epochs: Some(40),
                 device_epochs: Some(DEVICE_EPOCHS_QUICK),
                 seeds: 1,
@@ -143,8 +149,9 @@ impl Plan {
                 sim: "fast".into(),
                 n: 10_000,
                 prior_seed: 0,
-                config: "device".into(),
-                export_from_run: true,
+                config: "clean".into(),
+                export_from_run: false,
+                device_floor: Some(PAPER_DEVICE_FLOOR),
                 max_epochs: Some(PAPER_EPOCHS),
                 device_epochs: None,
                 seeds: 1,
@@ -155,6 +162,18 @@ impl Plan {
         };
         if let Some(n) = args.n {
             p.n = n;
+        }
+        if let Some(c) = &args.config {
+            p.config = c.clone();
+            // Only a `device` model fits the wearable and meets its sensors: any other
+            // configuration's run is evaluated, and a `device` model is trained beside
+            // it for export.
+            p.export_from_run = c == "device";
+            if p.export_from_run {
+                p.device_floor = None;
+            } else {
+                p.device_epochs = None;
+            }
         }
         if let Some(e) = args.epochs {
             if e == 0 {
@@ -184,15 +203,6 @@ impl Plan {
         }
         if let Some(s) = &args.sim {
             p.sim = s.clone();
-        }
-        if let Some(c) = &args.config {
-            p.config = c.clone();
-            // Only the `device` size fits the wearable: any other configuration's
-            // run is evaluated, and a `device` model is trained beside it for export.
-            p.export_from_run = c == "device";
-            if !p.export_from_run {
-                p.device_epochs = None;
-            }
         }
         p.combos = args.combos.clone();
         if p.seeds == 0 {
@@ -242,6 +252,9 @@ impl Plan {
         if self.preset == "quick" {
             v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (100 for the exported ppg+apw+bcg model; batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly over the epochs to a floor of 0.05 — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal; these settings were chosen on the validation split, not on this test set), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
+        if self.preset == "paper" && self.config == "clean" {
+            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), with the APW's level in the context and amplitude-normalised PPG and BCG, trained on the clean simulated windows as the paper does, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs to a floor of 0 where the APW is an input and 0.05 otherwise, chosen on the validation split) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is trained beside them in the `device` configuration, through the measurement model (jitter floor {PAPER_DEVICE_FLOOR}): the wearable meets sensors, not simulations, so on the clean test windows below its posteriors are wider than its errors.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
+        }
         if self.preset == "paper" && self.config == "device" {
             v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), trained through the measurement model with the APW's level in the context and amplitude-normalised PPG and BCG, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is the evaluated ppg+apw+bcg one.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
         }
@@ -276,7 +289,7 @@ impl Stages {
             self.stages.retain(|s| s.stage != st.stage);
             self.stages.push(st);
         }
-        let order = ["dataset", "train", "evaluate", "train-device", "export"];
+        let order = ["dataset", "train", "train-device", "evaluate", "export"];
         self.stages
             .sort_by_key(|s| order.iter().position(|o| *o == s.stage).unwrap_or(9));
     }
@@ -396,6 +409,12 @@ const DEVICE_COMBO: &str = "ppg+apw+bcg";
 /// `quick`'s epoch cap for [`DEVICE_COMBO`] (the other combinations get 40).
 const DEVICE_EPOCHS_QUICK: usize = 100;
 
+/// `paper`'s jitter floor for the exported model (the `device` configuration's is
+/// `quick`'s 0.05): on the 10,000-simulation validation split, floor 0 cuts its MACE
+/// from 0.179 to 0.103 on clean windows and from 0.076 to 0.028 on sensor windows, for
+/// 0.005 of mean R² (`docs/notes/paper-scale-plan.md`).
+const PAPER_DEVICE_FLOOR: f64 = 0.0;
+
 /// `paper`'s epoch cap for every combination: `quick`'s choice for the exported model
 /// (100, on the validation split), affordable at 10,000 simulations for all seven
 /// within the 2.5-hour budget on 2 cores (measured epochs at 8,000 training records:
@@ -403,13 +422,17 @@ const DEVICE_EPOCHS_QUICK: usize = 100;
 const PAPER_EPOCHS: usize = 100;
 
 /// Trains the `device`-config model of [`DEVICE_COMBO`] beside a run whose own
-/// configuration is too large for the wearable (same dataset, split, epoch cap and first
-/// seed as the run's models).
+/// configuration is not the wearable's (too large for it, or trained on clean windows
+/// where the wearable meets sensors): same dataset, split, epoch cap and first seed as
+/// the run's models, the jitter floor of [`Plan::device_floor`].
 fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<StageTime> {
     let started = Instant::now();
     let mut cfg = NpeConfig::device();
     if let Some(e) = plan.max_epochs {
         cfg.train.max_epochs = e;
+    }
+    if let Some(floor) = plan.device_floor {
+        cfg.train.theta_noise_min_combo = BTreeMap::from([(DEVICE_COMBO.to_string(), floor)]);
     }
     cfg.validate()?;
     let combo = Combo::parse(DEVICE_COMBO)?;
@@ -432,8 +455,9 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         seconds: started.elapsed().as_secs_f64(),
         reused: done,
         detail: format!(
-            "`device` config, {DEVICE_COMBO}: {} epochs",
-            outcomes.iter().map(|o| o.epochs).sum::<usize>()
+            "`device` config, {DEVICE_COMBO}: {} epochs, jitter floor {}, beside stage 'train'",
+            outcomes.iter().map(|o| o.epochs).sum::<usize>(),
+            cfg.train.for_combo(&combo).theta_noise_min
         ),
     })
 }
@@ -559,9 +583,43 @@ pub fn run(args: &ReproduceOptions) -> Result<()> {
         .with_context(|| format!("reproduce: stage 'dataset' failed ({})", dataset.display()))?;
     stages.record(st, &stages_path)?;
 
-    let st = train_stage(&plan, &dataset, &run_dir, args.quiet)
+    let run_device = out.join("run-device");
+    let (train, train_device) = if plan.export_from_run {
+        (train_stage(&plan, &dataset, &run_dir, args.quiet), None)
+    } else {
+        // The wearable's model trains beside the run's models, one more single-thread
+        // job on the cores they share, so that neither stage waits for the other (its
+        // progress goes unshown: two sets of bars would overwrite each other).
+        std::thread::scope(|s| {
+            let device = s.spawn(|| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .build()
+                    .context("cannot start the device model's thread pool")?
+                    .install(|| train_device_stage(&plan, &dataset, &run_device, true))
+            });
+            let train = train_stage(&plan, &dataset, &run_dir, args.quiet);
+            let device = device
+                .join()
+                .unwrap_or_else(|_| Err(anyhow::anyhow!("the device model's training panicked")));
+            (train, Some(device))
+        })
+    };
+    let st = train
         .with_context(|| format!("reproduce: stage 'train' failed ({})", run_dir.display()))?;
     stages.record(st, &stages_path)?;
+    match train_device {
+        Some(st) => {
+            let st = st.with_context(|| {
+                format!(
+                    "reproduce: stage 'train-device' failed ({})",
+                    run_device.display()
+                )
+            })?;
+            stages.record(st, &stages_path)?;
+        }
+        None => stages.stages.retain(|s| s.stage != "train-device"),
+    }
 
     let started = Instant::now();
     let opts = EvalOptions {
@@ -597,18 +655,8 @@ pub fn run(args: &ReproduceOptions) -> Result<()> {
     stages.record(st, &stages_path)?;
     let export_dir = out.join("export");
     let source = if plan.export_from_run {
-        stages.stages.retain(|s| s.stage != "train-device");
         run_dir.clone()
     } else {
-        let run_device = out.join("run-device");
-        let st =
-            train_device_stage(&plan, &dataset, &run_device, args.quiet).with_context(|| {
-                format!(
-                    "reproduce: stage 'train-device' failed ({})",
-                    run_device.display()
-                )
-            })?;
-        stages.record(st, &stages_path)?;
         run_device
     };
     let (st, card) = export_stage(&plan, &source, &export_dir, args.quiet).with_context(|| {
@@ -711,17 +759,20 @@ mod tests {
     }
 
     #[test]
-    fn the_paper_preset_trains_the_wearables_size_and_exports_it() -> Result<()> {
+    fn the_paper_preset_compares_clean_models_and_exports_a_sensor_trained_one() -> Result<()> {
         let p = plan(&["--preset", "paper"])?;
         assert_eq!(
             (p.sim.as_str(), p.n, p.config.as_str()),
-            ("fast", 10_000, "device")
+            ("fast", 10_000, "clean")
         );
-        assert!(p.export_from_run);
+        assert!(!p.export_from_run && p.device_floor == Some(PAPER_DEVICE_FLOOR));
         assert_eq!(
             (p.max_epochs, p.seeds, p.samples),
             (Some(PAPER_EPOCHS), 1, 1000)
         );
+        // The `device` config on every combination exports the run's own model.
+        let d = plan(&["--preset", "paper", "--config", "device"])?;
+        assert!(d.export_from_run);
         // The paper's network does not fit the wearable: a device model beside it.
         let p = plan(&["--preset", "paper", "--config", "paper", "--seeds", "3"])?;
         assert!(!p.export_from_run && p.device_epochs.is_none() && p.seeds == 3);

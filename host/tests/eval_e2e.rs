@@ -338,7 +338,7 @@ fn reproduce_runs_and_reuses_stages() {
 
 /// `--preset paper` compares clean-trained models with the paper; the wearable's model is
 /// trained beside them through the measurement model (stage `train-device`, at the same
-/// time as stage `train`), with its own jitter floor, and that one is exported.
+/// time as stage `train`), with the paper scale's jitter floor, and that one is exported.
 #[test]
 fn reproduce_paper_exports_a_separately_trained_device_model() {
     let dir = tmp("reproduce-paper");
@@ -385,7 +385,6 @@ fn reproduce_paper_exports_a_separately_trained_device_model() {
     assert!(device.contains("model = \"sensor\""), "{device}");
     for text in [&clean, &device] {
         assert!(text.contains("theta_noise_min = 0.0\n"), "{text}");
-        assert!(!text.contains("theta_noise_min_combo"), "{text}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,7 +9,6 @@ use super::measurement::{MeasurementConfig, MeasurementKind};
 use anyhow::{Context, Result, bail};
 use cardiotwin_shared::SignalKind;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::path::Path;
 
 /// One signal combination (the model's inputs), in canonical order ppg, apw, bcg.
@@ -349,12 +348,6 @@ pub struct TrainConfig {
     pub theta_noise: f64,
     /// The jitter never fades below this σ (0 = it fades all the way).
     pub theta_noise_min: f64,
-    /// Floors per combination (canonical name → σ), in place of `theta_noise_min` for
-    /// the combinations named. The floor trades calibration against point estimates
-    /// differently per signal: at 10,000 simulations the APW's sharp posteriors want
-    /// none, the weak signals' noisy modes a little (`docs/notes/paper-scale-plan.md`).
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-    pub theta_noise_min_combo: BTreeMap<String, f64>,
     /// How the jitter fades: with the learning rate, or linearly over `max_epochs`.
     pub theta_noise_fade: NoiseFade,
 }
@@ -372,18 +365,6 @@ pub enum NoiseFade {
 }
 
 impl TrainConfig {
-    /// The optimisation of one combination's model: its own floor from
-    /// [`Self::theta_noise_min_combo`] (or `theta_noise_min`), the table cleared, so a
-    /// model's `config.toml` states the one floor it was trained with.
-    pub fn for_combo(&self, combo: &Combo) -> TrainConfig {
-        let mut t = self.clone();
-        if let Some(&floor) = self.theta_noise_min_combo.get(&combo.name()) {
-            t.theta_noise_min = floor;
-        }
-        t.theta_noise_min_combo.clear();
-        t
-    }
-
     /// The jitter σ of epoch `epoch` (1-based) at learning rate `lr`.
     pub fn noise_at(&self, epoch: usize, lr: f64) -> f64 {
         let faded = match self.theta_noise_fade {
@@ -440,7 +421,6 @@ impl Default for TrainConfig {
             eval_batch_size: 512,
             theta_noise: 0.0,
             theta_noise_min: 0.0,
-            theta_noise_min_combo: BTreeMap::new(),
             theta_noise_fade: NoiseFade::Rate,
         }
     }
@@ -573,6 +553,7 @@ impl NpeConfig {
                 contract: InputContract {
                     apw_level: ApwLevel::Context,
                     amplitude: Amplitude::Normalised,
+                    bcg_amplitude: None,
                 },
                 ..DataConfig::default()
             },
@@ -583,25 +564,30 @@ impl NpeConfig {
         }
     }
 
-    /// [`Self::device`]'s network, contract and optimisation trained on the clean
-    /// simulated windows (measurement model off), as the paper trains and tests: the
-    /// models `reproduce --preset paper` sets beside the paper's Tables 2 and 3. A
-    /// model trained through the sensor model is rightly wider on clean windows than
-    /// their errors, so only clean-trained models compare with the paper's calibration.
+    /// [`Self::device`]'s network and optimisation trained on the clean simulated
+    /// windows (measurement model off), as the paper trains and tests: the models
+    /// `reproduce --preset paper` sets beside the paper's Tables 2 and 3. A model
+    /// trained through the sensor model is rightly wider on clean windows than their
+    /// errors, so only clean-trained models compare with the paper's calibration.
     ///
-    /// The jitter floor is chosen per combination on the 10,000-simulation validation
-    /// split (`docs/notes/paper-scale-plan.md`): none wherever the APW is an input (its
-    /// posteriors are sharper than any floor), 0.05 for PPG, BCG and PPG+BCG, whose
-    /// modes the floor steadies.
+    /// Two settings differ from `device`, both chosen on the 10,000-simulation
+    /// validation split (`docs/notes/paper-scale-plan.md`):
+    /// - the PPG's amplitude goes to the context (`amplitude = "context"`): a
+    ///   simulated signal's gain is known, as the paper's absolute windows assume,
+    ///   and it carries the stroke volume (PPG alone: mean R² of the mode 0.744
+    ///   instead of 0.435 with the amplitude discarded). The BCG's stays discarded
+    ///   (`bcg_amplitude = "normalised"`): with it, BCG alone fell from 0.887 to 0.793
+    ///   (MAP 0.92 → 0.67, SVR 0.69 → −0.09) at the same validation loss, one seed each;
+    /// - the jitter fades to nothing (floor 0, where `device` keeps 0.05): the floor
+    ///   only widened clean-trained posteriors (PPG alone: MACE 0.040 at 0.05, 0.013
+    ///   at 0, R² 0.410 against 0.435).
     pub fn clean() -> Self {
         let mut cfg = Self::device();
         cfg.name = "clean".into();
         cfg.measurement = MeasurementConfig::default();
-        cfg.train.theta_noise_min_combo = Combo::all()
-            .into_iter()
-            .filter(|c| c.signals().contains(&SignalKind::Apw))
-            .map(|c| (c.name(), 0.0))
-            .collect();
+        cfg.data.contract.amplitude = Amplitude::Context;
+        cfg.data.contract.bcg_amplitude = Some(Amplitude::Normalised);
+        cfg.train.theta_noise_min = 0.0;
         cfg
     }
 
@@ -652,20 +638,6 @@ impl NpeConfig {
         if !(t.theta_noise_min >= 0.0 && t.theta_noise_min <= t.theta_noise) {
             bail!("train: theta_noise_min must be in [0, theta_noise]");
         }
-        for (name, &floor) in &t.theta_noise_min_combo {
-            let canonical = Combo::parse(name)
-                .with_context(|| format!("train.theta_noise_min_combo: '{name}'"))?
-                .name();
-            if &canonical != name {
-                bail!("train.theta_noise_min_combo: write '{name}' as '{canonical}'");
-            }
-            if !(floor >= 0.0 && floor <= t.theta_noise) {
-                bail!(
-                    "train.theta_noise_min_combo: {name} = {floor} must be in [0, theta_noise = {}]",
-                    t.theta_noise
-                );
-            }
-        }
         if t.max_epochs == 0 || t.checkpoint_every == 0 {
             bail!("train: max_epochs and checkpoint_every must be positive");
         }
@@ -697,39 +669,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn floors_per_combination_resolve_per_model_and_name_bad_entries() -> Result<()> {
-        let clean = NpeConfig::clean();
+    fn clean_is_device_on_clean_windows_with_amplitudes_and_no_jitter_floor() -> Result<()> {
+        let (clean, device) = (NpeConfig::clean(), NpeConfig::device());
         clean.validate()?;
-        assert!(clean.measurement.is_off());
-        let floor = |c: &str| -> Result<f64> {
-            Ok(clean.train.for_combo(&Combo::parse(c)?).theta_noise_min)
-        };
-        assert_eq!(floor("ppg+apw+bcg")?, 0.0);
-        assert_eq!(floor("apw")?, 0.0);
-        assert_eq!(floor("ppg")?, clean.train.theta_noise_min);
-        assert_eq!(floor("ppg+bcg")?, 0.05);
-        // A model's own configuration states one floor, not the table.
-        let one = clean.train.for_combo(&Combo::parse("apw")?);
-        assert!(one.theta_noise_min_combo.is_empty());
-        // The table round-trips through TOML, and an empty one is not written at all
-        // (configurations from before it keep their bytes).
-        let back: NpeConfig = toml::from_str(&clean.to_toml()?)?;
-        assert_eq!(back, clean);
-        assert!(
-            !NpeConfig::device()
-                .to_toml()?
-                .contains("theta_noise_min_combo")
+        assert!(clean.measurement.is_off() && !device.measurement.is_off());
+        assert_eq!(clean.train.theta_noise_min, 0.0);
+        let contract = clean.data.contract;
+        assert_eq!(contract.amplitude_of(SignalKind::Ppg), Amplitude::Context);
+        assert_eq!(
+            contract.amplitude_of(SignalKind::Bcg),
+            Amplitude::Normalised
         );
-        for (name, floor, says) in [
-            ("bcg+ppg", 0.0, "write 'bcg+ppg' as 'ppg+bcg'"),
-            ("ecg", 0.0, "unknown signal 'ecg'"),
-            ("ppg", 0.5, "ppg = 0.5 must be in [0, theta_noise = 0.2]"),
-        ] {
-            let mut cfg = NpeConfig::clean();
-            cfg.train.theta_noise_min_combo = BTreeMap::from([(name.to_string(), floor)]);
-            let e = format!("{:#}", cfg.validate().unwrap_err());
-            assert!(e.contains(says), "{e}");
-        }
+        assert_eq!(contract.total_scalars(&SignalKind::ALL), 2);
+        // It round-trips through TOML; `device`'s text has no BCG override at all.
+        assert_eq!(toml::from_str::<NpeConfig>(&clean.to_toml()?)?, clean);
+        assert!(!device.to_toml()?.contains("bcg_amplitude"));
+        // Nothing else differs: the network is the wearable's.
+        let mut same = NpeConfig {
+            name: device.name.clone(),
+            measurement: device.measurement.clone(),
+            train: TrainConfig {
+                theta_noise_min: device.train.theta_noise_min,
+                ..clean.train.clone()
+            },
+            ..clean.clone()
+        };
+        same.data.contract = device.data.contract;
+        assert_eq!(same, device);
+        assert_eq!(NpeConfig::resolve("clean")?, clean);
         Ok(())
     }
 

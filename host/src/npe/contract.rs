@@ -59,9 +59,20 @@ pub struct InputContract {
     pub apw_level: ApwLevel,
     /// The PPG's and BCG's amplitude.
     pub amplitude: Amplitude,
+    /// The BCG's amplitude where it differs from the PPG's (`amplitude`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bcg_amplitude: Option<Amplitude>,
 }
 
 impl InputContract {
+    /// What happens to the amplitude of `kind` (the PPG or the BCG).
+    pub fn amplitude_of(&self, kind: SignalKind) -> Amplitude {
+        match kind {
+            SignalKind::Bcg => self.bcg_amplitude.unwrap_or(self.amplitude),
+            _ => self.amplitude,
+        }
+    }
+
     /// The contract of `.ctm` format 3 (windows only, no context scalars).
     pub fn is_default(&self) -> bool {
         *self == Self::default()
@@ -71,7 +82,9 @@ impl InputContract {
     pub fn scalars(&self, kind: SignalKind) -> usize {
         match kind {
             SignalKind::Apw => usize::from(self.apw_level == ApwLevel::Context),
-            SignalKind::Ppg | SignalKind::Bcg => usize::from(self.amplitude == Amplitude::Context),
+            SignalKind::Ppg | SignalKind::Bcg => {
+                usize::from(self.amplitude_of(kind) == Amplitude::Context)
+            }
         }
     }
 
@@ -96,7 +109,7 @@ impl InputContract {
                 ApwLevel::Window => Condition::Keep,
                 ApwLevel::Context => Condition::Centre,
             },
-            SignalKind::Ppg | SignalKind::Bcg => match self.amplitude {
+            SignalKind::Ppg | SignalKind::Bcg => match self.amplitude_of(kind) {
                 Amplitude::Window => Condition::Keep,
                 Amplitude::Normalised => Condition::Normalise,
                 Amplitude::Context => Condition::NormaliseLn,

@@ -592,7 +592,6 @@ pub fn train_model(
         cfg.train.max_epochs = e;
     }
     cfg.validate()?;
-    cfg.train = cfg.train.for_combo(combo);
     // A model (finished or checkpointed) is only reused or resumed under the
     // configuration it was started with: another epoch cap or jitter floor is another
     // model, not a continuation.

@@ -28,7 +28,7 @@
 //! | preset | simulator | n | training | seeds | draws |
 //! |---|---|---|---|---|---|
 //! | `quick` | `quick` (dx 1 cm) | 2000 | `device` config (the paper's CNN, 48-wide context, 5 × [64, 64] MADE; batch 32, lr 2e-3, biomarker jitter; trained through the measurement model), ≤ 40 epochs; the exported ppg+apw+bcg ≤ 100 | 1 | 300 |
-//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `clean` config (the `device` network and optimisation on clean windows, as the paper trains and tests; jitter floor 0 where the APW is an input), ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores), and beside them the exported ppg+apw+bcg in the `device` config (floor 0); `--config paper` for the paper's network | 1 | 1000 |
+//! | `paper` | `fast` (dx 0.6 cm graded by wave speed, shown to agree with `paper`) | 10000 | `clean` config (the `device` network and optimisation on clean windows, as the paper trains and tests, with the PPG's amplitude in the context and jitter floor 0), ≤ 100 epochs for every combination (the 2.5-hour budget on 2 cores), and beside them the exported ppg+apw+bcg in the `device` config (floor 0); `--config paper` for the paper's network | 1 | 1000 |
 //!
 //! Measured stage times of both presets, and the history of those measurements, are
 //! in `docs/results.md` ("What the main job does and what it costs", "The paper's
@@ -253,7 +253,7 @@ impl Plan {
             v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (100 for the exported ppg+apw+bcg model; batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly over the epochs to a floor of 0.05 — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal; these settings were chosen on the validation split, not on this test set), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.preset == "paper" && self.config == "clean" {
-            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), with the APW's level in the context and amplitude-normalised PPG and BCG, trained on the clean simulated windows as the paper does, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs to a floor of 0 where the APW is an input and 0.05 otherwise, chosen on the validation split) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is trained beside them in the `device` configuration, through the measurement model (jitter floor {PAPER_DEVICE_FLOOR}): the wearable meets sensors, not simulations, so on the clean test windows below its posteriors are wider than its errors.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
+            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), with the APW's level and the PPG's amplitude in the context (the CNNs see the mean-removed windows, the PPG's and BCG's amplitude-normalised), trained on the clean simulated windows as the paper does, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs to nothing; the amplitudes and the floor chosen on the validation split) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is trained beside them in the `device` configuration, through the measurement model (jitter floor {PAPER_DEVICE_FLOOR}): the wearable meets sensors, not simulations, so on the clean test windows below its posteriors are wider than its errors.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
         }
         if self.preset == "paper" && self.config == "device" {
             v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), trained through the measurement model with the APW's level in the context and amplitude-normalised PPG and BCG, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is the evaluated ppg+apw+bcg one.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
@@ -432,7 +432,7 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         cfg.train.max_epochs = e;
     }
     if let Some(floor) = plan.device_floor {
-        cfg.train.theta_noise_min_combo = BTreeMap::from([(DEVICE_COMBO.to_string(), floor)]);
+        cfg.train.theta_noise_min = floor;
     }
     cfg.validate()?;
     let combo = Combo::parse(DEVICE_COMBO)?;
@@ -457,7 +457,7 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         detail: format!(
             "`device` config, {DEVICE_COMBO}: {} epochs, jitter floor {}, beside stage 'train'",
             outcomes.iter().map(|o| o.epochs).sum::<usize>(),
-            cfg.train.for_combo(&combo).theta_noise_min
+            cfg.train.theta_noise_min
         ),
     })
 }

@@ -406,6 +406,7 @@ fn a_contract_model_exports_as_format_4_with_its_scalars() {
     let contract = InputContract {
         apw_level: ApwLevel::Context,
         amplitude: Amplitude::Context,
+        bcg_amplitude: None,
     };
     let post = posterior_with("ppg+apw+bcg", 41, contract);
     assert_eq!(post.n_scalars(), 3);

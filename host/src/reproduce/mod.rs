@@ -253,10 +253,10 @@ impl Plan {
             v.push("This is the *quick* demonstration, not the paper's experiment: 5× fewer simulations than the paper's 10,000, a coarser simulator (dx 1 cm), the wearable's model size for every combination (the paper's CNN, its features projected to a 48-wide context, a flow of 5 MADEs with two hidden layers of 64 instead of three of 200: the exported model is the evaluated ppg+apw+bcg one), 40 epochs of small-data optimisation (100 for the exported ppg+apw+bcg model; batch 32 instead of 128, lr 2e-3, plateau patience 3, and Gaussian jitter σ = 0.2 on the standardised biomarkers, annealed linearly over the epochs to a floor of 0.05 — it keeps the flow from collapsing onto the 7-dimensional manifold the 13 biomarkers live on; it broadens the sharpest posteriors, HR and MAP, so their coverage runs above the diagonal; these settings were chosen on the validation split, not on this test set), one seed and 300 instead of 1000 draws. Expect lower R² and noisier calibration than the paper; differences to the paper below are dominated by this.".into());
         }
         if self.preset == "paper" && self.config == "clean" {
-            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), with the APW's level and the PPG's amplitude in the context (the CNNs see the mean-removed windows, the PPG's and BCG's amplitude-normalised), trained on the clean simulated windows as the paper does, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs to nothing; the amplitudes and the floor chosen on the validation split) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is trained beside them in the `device` configuration, through the measurement model (jitter floor {PAPER_DEVICE_FLOOR}): the wearable meets sensors, not simulations, so on the clean test windows below its posteriors are wider than its errors.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
+            v.push(format!("{PAPER_SCALE}with the APW's level and the PPG's amplitude in the context (the CNNs see the mean-removed windows, the PPG's and BCG's amplitude-normalised), trained on the clean simulated windows as the paper does, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs to nothing; the amplitudes and the floor chosen on the validation split) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is trained beside them in the `device` configuration, through the measurement model (jitter floor {PAPER_DEVICE_FLOOR}): the wearable meets sensors, not simulations, so on the clean test windows below its posteriors are wider than its errors.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
         }
         if self.preset == "paper" && self.config == "device" {
-            v.push(format!("This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), trained through the measurement model with the APW's level in the context and amplitude-normalised PPG and BCG, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is the evaluated ppg+apw+bcg one.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
+            v.push(format!("{PAPER_SCALE}trained through the measurement model with the APW's level in the context and amplitude-normalised PPG and BCG, with the small-data optimisation of `quick` (batch 32, lr 2e-3, jitter annealed over the epochs) capped at {} epochs, and one seed instead of three (`--seeds`, `--config paper` for the paper's network on a bigger machine). The exported model is the evaluated ppg+apw+bcg one.", self.max_epochs.unwrap_or(PAPER_EPOCHS)));
         }
         if self.sim != "paper" {
             v.push(format!(
@@ -409,6 +409,9 @@ const DEVICE_COMBO: &str = "ppg+apw+bcg";
 /// `quick`'s epoch cap for [`DEVICE_COMBO`] (the other combinations get 40).
 const DEVICE_EPOCHS_QUICK: usize = 100;
 
+/// How the `paper` preset's notes begin, whichever device-sized configuration it trains.
+const PAPER_SCALE: &str = "This is the paper's scale on a laptop-class machine (2 cores, ≤ 2.5 hours): 10,000 simulations as in the paper, but every combination in the wearable's model size (the paper's CNN with its features projected to a 48-wide context and a flow of 5 MADEs with two hidden layers of 64, instead of three of 200 on the raw features: the paper's size costs ~38 s per epoch at this scale on 2 threads and does not fit), ";
+
 /// `paper`'s jitter floor for the exported model (the `device` configuration's is
 /// `quick`'s 0.05): on the 10,000-simulation validation split, floor 0 cuts its MACE
 /// from 0.179 to 0.103 on clean windows and from 0.076 to 0.028 on sensor windows, for
@@ -425,7 +428,7 @@ const PAPER_EPOCHS: usize = 100;
 /// configuration is not the wearable's (too large for it, or trained on clean windows
 /// where the wearable meets sensors): same dataset, split, epoch cap and first seed as
 /// the run's models, the jitter floor of [`Plan::device_floor`].
-fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> Result<StageTime> {
+fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path) -> Result<StageTime> {
     let started = Instant::now();
     let mut cfg = NpeConfig::device();
     if let Some(e) = plan.max_epochs {
@@ -447,7 +450,8 @@ fn train_device_stage(plan: &Plan, dataset: &Path, run: &Path, quiet: bool) -> R
         },
         &cfg,
         run,
-        !quiet,
+        // It trains beside stage 'train', whose bars would overwrite its own.
+        false,
         1,
     )?;
     Ok(StageTime {
@@ -588,15 +592,14 @@ pub fn run(args: &ReproduceOptions) -> Result<()> {
         (train_stage(&plan, &dataset, &run_dir, args.quiet), None)
     } else {
         // The wearable's model trains beside the run's models, one more single-thread
-        // job on the cores they share, so that neither stage waits for the other (its
-        // progress goes unshown: two sets of bars would overwrite each other).
+        // job on the cores they share, so that neither stage waits for the other.
         std::thread::scope(|s| {
             let device = s.spawn(|| {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(1)
                     .build()
                     .context("cannot start the device model's thread pool")?
-                    .install(|| train_device_stage(&plan, &dataset, &run_device, true))
+                    .install(|| train_device_stage(&plan, &dataset, &run_device))
             });
             let train = train_stage(&plan, &dataset, &run_dir, args.quiet);
             let device = device
